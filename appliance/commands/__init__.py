@@ -1,0 +1,11 @@
+"""Sub-commands of the ``appliance`` CLI, one module each.
+
+Each module defines ``register(subparsers)``, which adds its parser and sets
+``handler=function(args, config_loader) -> int`` as the parser's default.
+"""
+
+COMMAND_MODULES = (
+    "serve",
+    "capture",
+    "reconstruct",
+)

@@ -1,0 +1,217 @@
+"""Configuration: typed, validated at start-up, found where the design says.
+
+Search order: ``--config PATH``, else ``$APPLIANCE_CONFIG``, else ``./config.yaml``, else
+``/etc/appliance/config.yaml``, else the default that ships inside the package. Any key
+can be overridden from the environment as ``APPLIANCE_<SECTION>__<KEY>`` (for example
+``APPLIANCE_API__PORT=9000``); the environment wins over the file.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+
+from appliance.errors import ConfigError
+
+SYSTEM_CONFIG = Path("/etc/appliance/config.yaml")
+
+
+class Section(BaseModel):
+    """A configuration section: unknown keys are typos, so they are rejected."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class ApiConfig(Section):
+    host: str = Field("127.0.0.1", description="Address to bind; loopback by default.")
+    port: int = Field(8321, ge=1, le=65535, description="TCP port.")
+    queue_size: int = Field(4, ge=1, le=64, description="Captures that may wait behind the running one.")
+
+
+class StoreConfig(Section):
+    path: Path = Field(Path("captures"), description="State directory holding every capture.")
+    keep_captures: int = Field(200, ge=1, description="Oldest captures beyond this count are deleted.")
+
+
+class LedRingConfig(Section):
+    """LED positions from the mechanical design: a ring about the optical axis."""
+
+    count: int = Field(7, ge=3, le=32, description="Number of LEDs on the ring.")
+    distance_mm: float = Field(35.0, gt=0, description="Distance of each LED from the origin, mm.")
+    elevation_deg: float = Field(45.0, gt=5, lt=90, description="Elevation above the reference plane, degrees.")
+    azimuth_offset_deg: float = Field(0.0, description="Azimuth of LED 1, degrees, counter-clockwise from +x.")
+    intensity: float = Field(1.0, gt=0, description="Relative radiant intensity of every LED.")
+    anisotropy: float = Field(0.0, ge=0, description="Emission exponent mu of cos^mu about the LED's axis.")
+
+    def positions_mm(self) -> list[tuple[float, float, float]]:
+        """LED positions ``(x, y, z)`` in mm in the camera frame, LED 1 first."""
+        elevation = math.radians(self.elevation_deg)
+        positions = []
+        for k in range(self.count):
+            azimuth = math.radians(self.azimuth_offset_deg) + 2 * math.pi * k / self.count
+            radial = self.distance_mm * math.cos(elevation)
+            positions.append(
+                (radial * math.cos(azimuth), radial * math.sin(azimuth), self.distance_mm * math.sin(elevation))
+            )
+        return positions
+
+
+class RigConfig(Section):
+    pixel_pitch_mm: float = Field(0.04, gt=0, le=1, description="Pixel size on the reference plane z = 0, mm.")
+    light_model: Literal["near", "distant"] = Field(
+        "near", description="How captures describe the LEDs: positions (near) or directions (distant)."
+    )
+    leds: LedRingConfig = LedRingConfig()
+
+
+class SceneConfig(Section):
+    """The simulated finger and sensor. Defaults are meant to be as hard as real skin."""
+
+    seed: int = Field(1, description="Seed for the scene's random texture and for sensor noise.")
+    finger_width_mm: float = Field(15.0, gt=1, description="Width of the finger across the image.")
+    finger_height_mm: float = Field(6.0, gt=0, description="Height of the finger's cross-section above its rim.")
+    apex_height_mm: float = Field(2.0, description="Height of the finger's highest point above z = 0.")
+    tip_offset_mm: float = Field(4.0, description="Distance of the fingertip from the top image edge.")
+    ridge_period_mm: float = Field(0.45, gt=0.1, lt=2, description="Ridge spacing along the skin.")
+    ridge_amplitude_mm: float = Field(0.02, ge=0, description="Half the ridge peak-to-valley height.")
+    albedo: float = Field(0.55, gt=0, le=1, description="Mean diffuse albedo of the skin.")
+    albedo_variation: float = Field(0.2, ge=0, lt=1, description="Relative amplitude of albedo mottling.")
+    background_albedo: float = Field(0.15, ge=0, le=1, description="Albedo of the plane behind the finger.")
+    background_depth_mm: float = Field(-25.0, description="Height of the background plane.")
+    reflectance: Literal["lambertian", "lambertian+specular"] = "lambertian+specular"
+    specular_strength: float = Field(0.35, ge=0, description="Peak specular over diffuse for white skin.")
+    specular_shininess: float = Field(40.0, gt=1, description="Blinn-Phong exponent of the skin's oily lobe.")
+    cast_shadows: bool = True
+    subsurface_blur_mm: float = Field(0.02, ge=0, description="Blur of diffuse light by subsurface scattering.")
+    exposure_gain: float = Field(0.8, gt=0, description="Full-scale fraction for a white surface facing an LED.")
+    ambient_level: float = Field(0.03, ge=0, lt=1, description="Room light, as a fraction of full scale.")
+    full_well_electrons: float = Field(12000.0, gt=0, description="Electrons at full scale (shot noise).")
+    read_noise_electrons: float = Field(6.0, ge=0, description="Read noise per pixel in electrons.")
+
+
+class SimulatedLedsConfig(Section):
+    backend: Literal["simulated"] = "simulated"
+    latency_ms: float = Field(0.2, ge=0, description="Time from command to acknowledgement.")
+
+
+class SimulatedCameraConfig(Section):
+    backend: Literal["simulated"] = "simulated"
+    width: int = Field(640, ge=64, le=8192)
+    height: int = Field(480, ge=64, le=8192)
+    bit_depth: Literal[8, 10, 12, 16] = 10
+    frame_rate_hz: float = Field(0.0, ge=0, description="Simulated frame rate; 0 renders on demand.")
+
+
+LedsConfig = Annotated[Union[SimulatedLedsConfig], Field(discriminator="backend")]
+CameraConfig = Annotated[Union[SimulatedCameraConfig], Field(discriminator="backend")]
+
+
+class CaptureConfig(Section):
+    settle_ms: float = Field(2.0, ge=0, description="Wait after the LED's acknowledgement before exposing.")
+    grab_timeout_s: float = Field(2.0, gt=0, description="Longest wait for one frame.")
+    led_level: float = Field(1.0, gt=0, le=1, description="Drive level of each LED.")
+    lit_min_gain: float = Field(
+        1.5, gt=1, description="A lit frame's finger region must be this many times brighter than ambient."
+    )
+
+
+class PipelineConfig(Section):
+    shadow_fraction: float = Field(
+        0.06, ge=0, lt=1, description="Values below this fraction of the pixel's brightest are shadow."
+    )
+    saturation_fraction: float = Field(0.98, gt=0, le=1, description="Values at or above this of full scale clip.")
+    specular_rejection: bool = Field(True, description="Drop the brightest value when enough lights remain.")
+    near_light_iterations: int = Field(3, ge=1, le=10, description="Alternations of near-light solve and depth.")
+    nominal_height_mm: float = Field(0.0, description="Median height of the finger above z = 0, mm.")
+
+
+class AppConfig(BaseSettings):
+    """The whole configuration; see ``config.yaml`` for the documented defaults."""
+
+    model_config = SettingsConfigDict(env_prefix="APPLIANCE_", env_nested_delimiter="__", extra="forbid")
+
+    api: ApiConfig = ApiConfig()
+    store: StoreConfig = StoreConfig()
+    rig: RigConfig = RigConfig()
+    simulator: SceneConfig = SceneConfig()
+    leds: LedsConfig = SimulatedLedsConfig()
+    camera: CameraConfig = SimulatedCameraConfig()
+    capture: CaptureConfig = CaptureConfig()
+    pipeline: PipelineConfig = PipelineConfig()
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        # The environment overrides the file, as an operator expects of a systemd drop-in.
+        return (env_settings, init_settings)
+
+
+def find_config(explicit: str | os.PathLike[str] | None = None) -> Path | None:
+    """Path of the configuration file to load, or ``None`` for the packaged default."""
+    if explicit is not None:
+        return Path(explicit)
+    from_env = os.environ.get("APPLIANCE_CONFIG")
+    if from_env:
+        return Path(from_env)
+    for candidate in (Path("config.yaml"), SYSTEM_CONFIG):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _read_yaml(text: str, source: str) -> dict[str, Any]:
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{source}: not valid YAML: {exc}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: the top level must be a mapping of sections, not {type(data).__name__}")
+    return data
+
+
+def _describe(error: dict[str, Any]) -> str:
+    key = ".".join(str(part) for part in error["loc"]) or "(top level)"
+    if error["type"] == "extra_forbidden":
+        return f"{key}: unknown key"
+    value = error.get("input")
+    return f"{key} = {value!r}: {error['msg']}"
+
+
+def load_config(explicit: str | os.PathLike[str] | None = None) -> tuple[AppConfig, str]:
+    """Load and validate the configuration.
+
+    Returns the configuration and a description of where it came from. Raises
+    ``ConfigError`` naming each wrong key, its value and what is allowed.
+    """
+    path = find_config(explicit)
+    if path is None:
+        source = "packaged default config.yaml"
+        text = resources.files("appliance").joinpath("config.yaml").read_text(encoding="utf-8")
+    else:
+        source = str(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"cannot read configuration {path}: {exc.strerror}") from None
+    data = _read_yaml(text, source)
+    try:
+        config = AppConfig(**data)
+    except ValidationError as exc:
+        problems = "\n  ".join(_describe(e) for e in exc.errors())
+        raise ConfigError(f"{source}: invalid configuration:\n  {problems}") from None
+    return config, source

@@ -1,0 +1,109 @@
+"""Errors the appliance reports to people, each with a stable problem type.
+
+Every failure a kiosk can see carries a ``problem_type`` (the last path segment of the
+RFC 9457 ``type`` URI) so that integrators can switch on it without parsing prose.
+"""
+
+from __future__ import annotations
+
+
+class ApplianceError(Exception):
+    """Base of every expected failure; ``problem_type`` and ``status`` map it to HTTP."""
+
+    problem_type = "appliance_error"
+    title = "Appliance error"
+    status = 500
+
+    def __init__(self, detail: str, **extra: object) -> None:
+        super().__init__(detail)
+        self.detail = detail
+        self.extra = extra
+
+
+class BadInput(ApplianceError):
+    """Input from outside (a file, a folder, a request) is malformed; CLI exit code 2."""
+
+    problem_type = "bad_input"
+    title = "Bad input"
+    status = 400
+
+
+class ConfigError(BadInput):
+    problem_type = "bad_config"
+    title = "Invalid configuration"
+
+
+class NotFound(ApplianceError):
+    problem_type = "not_found"
+    title = "Not found"
+    status = 404
+
+
+class HardwareError(ApplianceError):
+    """The rig failed during a capture; the LEDs have been switched off."""
+
+    problem_type = "hardware_fault"
+    title = "Hardware fault"
+    status = 503
+
+
+class ControllerTimeout(HardwareError):
+    problem_type = "controller_timeout"
+    title = "LED controller did not acknowledge"
+
+
+class ControllerUnavailable(HardwareError):
+    problem_type = "controller_unavailable"
+    title = "LED controller unavailable"
+
+
+class CameraUnavailable(HardwareError):
+    problem_type = "camera_unavailable"
+    title = "Camera unavailable"
+
+
+class CameraTimeout(HardwareError):
+    problem_type = "camera_timeout"
+    title = "Camera delivered no frame in time"
+
+
+class CaptureRejected(ApplianceError):
+    """The frames were taken but are unusable (no finger, motion, dark, ...)."""
+
+    problem_type = "capture_rejected"
+    title = "Capture rejected"
+    status = 422
+
+
+class FingerNotDetected(CaptureRejected):
+    problem_type = "finger_not_detected"
+    title = "No finger detected"
+
+
+class FrameNotLit(CaptureRejected):
+    problem_type = "frame_not_lit"
+    title = "A frame was not lit by its LED"
+
+
+class StorageFull(ApplianceError):
+    problem_type = "storage_full"
+    title = "Storage full"
+    status = 507
+
+
+class RigBusy(ApplianceError):
+    problem_type = "rig_busy"
+    title = "Rig cannot take a capture now"
+    status = 409
+
+
+class QueueFull(ApplianceError):
+    problem_type = "queue_full"
+    title = "Capture queue full"
+    status = 429
+
+
+class Cancelled(ApplianceError):
+    problem_type = "cancelled"
+    title = "Capture cancelled"
+    status = 409

@@ -1,0 +1,1 @@
+"""Hardware interfaces and their backends (simulated, serial, HID, V4L2)."""

@@ -1,0 +1,135 @@
+"""The two interfaces the capture sequencer drives: an LED controller and a camera.
+
+Backends implement these and nothing else; the sequencer never knows which backend it
+has. LEDs are numbered from 1 here, as people see them.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class Frame:
+    """One camera frame.
+
+    Attributes
+    ----------
+    pixels : ndarray, (H, W), uint8 or uint16
+        Raw sensor values at ``bit_depth`` bits, never rescaled.
+    bit_depth : int
+        Significant bits per pixel (8, 10, 12 or 16).
+    exposure_start_s : float or None
+        ``time.monotonic()`` instant the exposure started, where the source gives a
+        timestamp; ``None`` for sources without one (image sequences).
+    sequence : int
+        Frame counter of the source.
+    """
+
+    pixels: np.ndarray
+    bit_depth: int
+    exposure_start_s: float | None
+    sequence: int
+
+
+class LedController(abc.ABC):
+    """A controller that switches single LEDs of the ring.
+
+    Every method that changes an LED returns the ``time.monotonic()`` instant the
+    controller acknowledged the change; a frame is only usable if its exposure began
+    after that instant plus the settle time.
+    """
+
+    name: str = "led-controller"
+
+    @property
+    @abc.abstractmethod
+    def led_count(self) -> int:
+        """Number of LEDs on the ring."""
+
+    @abc.abstractmethod
+    def open(self) -> None:
+        """Connect and handshake; raises ``ControllerUnavailable`` on failure."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Switch every LED off (best effort) and release the device."""
+
+    @abc.abstractmethod
+    def set_led(self, led: int, level: float) -> float:
+        """Set LED ``led`` (1-based) to ``level`` in [0, 1]; return the ack instant."""
+
+    @abc.abstractmethod
+    def all_off(self) -> float:
+        """Switch every LED off; return the ack instant."""
+
+    def info(self) -> dict[str, Any]:
+        """Identity of the controller (firmware, serial, LED count)."""
+        return {"backend": self.name, "led_count": self.led_count}
+
+    def status(self) -> dict[str, Any]:
+        """Link state and error counters."""
+        return {"link": "up"}
+
+    def __enter__(self) -> "LedController":
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Camera(abc.ABC):
+    """A camera that delivers raw frames on request."""
+
+    name: str = "camera"
+
+    @property
+    @abc.abstractmethod
+    def bit_depth(self) -> int:
+        """Significant bits per pixel of delivered frames."""
+
+    @property
+    @abc.abstractmethod
+    def shape(self) -> tuple[int, int]:
+        """Frame shape ``(H, W)``."""
+
+    @abc.abstractmethod
+    def open(self) -> None:
+        """Open and configure the device; raises ``CameraUnavailable`` on failure."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Release the device."""
+
+    @abc.abstractmethod
+    def grab(self, *, not_before_s: float, timeout_s: float) -> Frame:
+        """Return the first frame whose exposure started at or after ``not_before_s``.
+
+        Stale frames (exposure started earlier) are discarded. Raises ``CameraTimeout``
+        if no such frame arrives within ``timeout_s`` seconds.
+        """
+
+    def set_exposure_us(self, exposure_us: float) -> float:
+        """Set the exposure time; return the value the device actually uses."""
+        raise NotImplementedError(f"{self.name} has no exposure control")
+
+    def info(self) -> dict[str, Any]:
+        return {"backend": self.name, "shape": list(self.shape), "bit_depth": self.bit_depth}
+
+    def __enter__(self) -> "Camera":
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def monotonic_s() -> float:
+    """The clock every timestamp of the capture path is read from."""
+    return time.monotonic()

@@ -1,0 +1,55 @@
+"""Build the configured LED controller and camera.
+
+Backends register a factory under their ``backend`` name; the simulated rig is one of
+them. Factories get the whole configuration and a shared ``RigContext`` so that two
+simulated devices can share one simulated world.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+from appliance.config import AppConfig
+from appliance.hardware.interfaces import Camera, LedController
+
+
+class RigContext:
+    """What backends built for one rig share (the simulated world, if any)."""
+
+    def __init__(self, config: AppConfig) -> None:
+        self.config = config
+
+    @functools.cached_property
+    def simulated_world(self):
+        from appliance.hardware.simulated import SimulatedWorld
+
+        return SimulatedWorld.from_config(self.config)
+
+
+LedFactory = Callable[[AppConfig, RigContext], LedController]
+CameraFactory = Callable[[AppConfig, RigContext], Camera]
+
+
+def _simulated_leds(config: AppConfig, context: RigContext) -> LedController:
+    from appliance.hardware.simulated import SimulatedLedController
+
+    return SimulatedLedController(context.simulated_world, latency_ms=config.leds.latency_ms)
+
+
+def _simulated_camera(config: AppConfig, context: RigContext) -> Camera:
+    from appliance.hardware.simulated import SimulatedCamera
+
+    return SimulatedCamera(context.simulated_world, frame_rate_hz=config.camera.frame_rate_hz)
+
+
+LED_BACKENDS: dict[str, LedFactory] = {"simulated": _simulated_leds}
+CAMERA_BACKENDS: dict[str, CameraFactory] = {"simulated": _simulated_camera}
+
+
+def build_rig(config: AppConfig) -> tuple[LedController, Camera]:
+    """The configured LED controller and camera, not yet opened."""
+    context = RigContext(config)
+    leds = LED_BACKENDS[config.leds.backend](config, context)
+    camera = CAMERA_BACKENDS[config.camera.backend](config, context)
+    return leds, camera

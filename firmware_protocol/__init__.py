@@ -1,0 +1,1 @@
+"""Wire protocol of the LED controller: framing and messages, pure encode/decode."""
