@@ -122,6 +122,10 @@ class Camera(abc.ABC):
     def info(self) -> dict[str, Any]:
         return {"backend": self.name, "shape": list(self.shape), "bit_depth": self.bit_depth}
 
+    def ground_truth(self) -> dict[str, np.ndarray] | None:
+        """Known normals, depth and mask of the scene, for a camera that renders one."""
+        return None
+
     def __enter__(self) -> "Camera":
         self.open()
         return self

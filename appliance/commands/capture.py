@@ -1,0 +1,37 @@
+"""``appliance capture --out DIR``: one capture with the configured rig into a capture folder."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from appliance.capture.sequencer import run_capture
+from appliance.commands.options import parse_led_list
+from appliance.hardware.registry import build_rig
+from appliance.processing import capture_data
+from appliance.storage.atomic import atomic_folder
+from appliance.storage.capture_folder import write_capture_folder
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("capture", help="take one capture into a capture folder")
+    parser.add_argument("--out", required=True, type=Path, help="capture folder to create (must not exist)")
+    parser.add_argument("--leds", type=parse_led_list, help="LEDs to use, e.g. 1,3,5,7 (default all)")
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace, config_loader) -> int:
+    config = config_loader()
+    if args.out.exists():
+        from appliance.errors import BadInput
+
+        raise BadInput(f"{args.out} exists already; choose a new folder")
+    leds, camera = build_rig(config)
+    led_numbers = args.leds or list(range(1, leds.led_count + 1))
+    with leds, camera:
+        captured = run_capture(leds, camera, led_numbers=led_numbers, settings=config.capture)
+    data = capture_data(captured, config)
+    with atomic_folder(args.out) as folder:
+        write_capture_folder(folder, data, extra={"timings_s": captured.timings_s})
+    print(f"captured {len(led_numbers)} LED frames into {args.out} in {captured.timings_s['total']:.2f} s")
+    return 0

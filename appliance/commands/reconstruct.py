@@ -1,0 +1,40 @@
+"""``appliance reconstruct DIR --out OUT``: a capture or DiLiGenT folder into a results folder."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from appliance.commands.options import parse_led_list
+from appliance.errors import BadInput
+from appliance.processing import reconstruction_settings, run_pipeline, write_result_folder
+from appliance.storage.atomic import atomic_folder
+from appliance.storage.capture_folder import read_input_folder
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("reconstruct", help="reconstruct a capture folder into a results folder")
+    parser.add_argument("folder", type=Path, help="capture folder (capture.json) or DiLiGenT-layout folder")
+    parser.add_argument("--out", required=True, type=Path, help="results folder to create (must not exist)")
+    parser.add_argument("--pitch-mm", type=float, help="pixel pitch in mm (overrides capture.json)")
+    parser.add_argument("--leds", type=parse_led_list, help="use only these LEDs, e.g. 1,3,5,7")
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace, config_loader) -> int:
+    if args.pitch_mm is not None and not args.pitch_mm > 0:
+        raise BadInput(f"--pitch-mm must be positive, got {args.pitch_mm}")
+    if args.out.exists():
+        raise BadInput(f"{args.out} exists already; choose a new folder")
+    config = config_loader()
+    data = read_input_folder(args.folder, pixel_pitch_mm=args.pitch_mm)
+    if args.leds:
+        data = data.select_leds(args.leds)
+    settings = reconstruction_settings(config.pipeline)
+    result = run_pipeline(data, settings)
+    with atomic_folder(args.out) as folder:
+        write_result_folder(folder, data, result, settings)
+    report = {"out": str(args.out), "timings_s": result.timings_s, **result.figures}
+    print(json.dumps(report, indent=2))
+    return 0

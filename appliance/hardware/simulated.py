@@ -1,0 +1,202 @@
+"""The simulated rig: an LED controller and a camera that share one rendered world.
+
+The world renders the fingertip under whichever LEDs the controller has switched on, so
+the capture path above cannot tell it from real hardware. Ground truth is available to
+whoever writes the capture folder through ``Camera.ground_truth``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from appliance.config import AppConfig, SceneConfig
+from appliance.errors import BadInput, CameraTimeout
+from appliance.hardware.interfaces import Camera, Frame, LedController, monotonic_s
+from appliance.simulation.finger import FingerSurface, make_finger
+from appliance.simulation.render import Led, ambient_radiance, expose, light_transport
+
+
+def rig_leds(config: AppConfig) -> list[Led]:
+    """The configured ring as simulator LEDs, LED 1 first."""
+    ring = config.rig.leds
+    near = config.rig.light_model == "near"
+    return [
+        Led(position_mm=p, intensity=ring.intensity, anisotropy=ring.anisotropy, near=near)
+        for p in ring.positions_mm()
+    ]
+
+
+class SimulatedWorld:
+    """The finger, the LED ring and the LEDs' current levels; renders frames on demand.
+
+    Thread-safe: the controller and the camera may be driven from different threads.
+    """
+
+    def __init__(
+        self,
+        *,
+        shape: tuple[int, int],
+        pixel_pitch_mm: float,
+        bit_depth: int,
+        leds: list[Led],
+        scene: SceneConfig,
+    ) -> None:
+        self.shape = shape
+        self.pixel_pitch_mm = pixel_pitch_mm
+        self.bit_depth = bit_depth
+        self.leds = leds
+        self.scene = scene
+        self.levels = np.zeros(len(leds))
+        self._lock = threading.Lock()
+        self._rng = np.random.default_rng(scene.seed + 1)
+        self._surface: FingerSurface | None = None
+        self._transport: dict[int, np.ndarray] = {}
+        self._ambient: np.ndarray | None = None
+
+    @classmethod
+    def from_config(cls, config: AppConfig) -> "SimulatedWorld":
+        camera = config.camera
+        return cls(
+            shape=(camera.height, camera.width),
+            pixel_pitch_mm=config.rig.pixel_pitch_mm,
+            bit_depth=camera.bit_depth,
+            leds=rig_leds(config),
+            scene=config.simulator,
+        )
+
+    @property
+    def surface(self) -> FingerSurface:
+        if self._surface is None:
+            self._surface = make_finger(self.shape, self.pixel_pitch_mm, self.scene)
+        return self._surface
+
+    def set_led(self, led: int, level: float) -> None:
+        if not 1 <= led <= len(self.leds):
+            raise BadInput(f"LED {led} does not exist; the ring has LEDs 1 to {len(self.leds)}")
+        with self._lock:
+            self.levels[led - 1] = level
+
+    def all_off(self) -> None:
+        with self._lock:
+            self.levels[:] = 0.0
+
+    def _led_transport(self, index: int) -> np.ndarray:
+        # The scene is static, so each LED's noiseless light transport is rendered once.
+        if index not in self._transport:
+            self._transport[index] = light_transport(self.surface, self.leds[index], self.scene)
+        return self._transport[index]
+
+    def render(self) -> np.ndarray:
+        """Raw frame ``(H, W)`` under the current LED levels, with fresh sensor noise."""
+        with self._lock:
+            levels = self.levels.copy()
+            if self._ambient is None:
+                self._ambient = ambient_radiance(self.surface, self.scene)
+            light = self._ambient.copy()
+            for index in np.flatnonzero(levels):
+                light += self.scene.exposure_gain * levels[index] * self._led_transport(int(index))
+            return expose(light, bit_depth=self.bit_depth, scene=self.scene, rng=self._rng)
+
+    def ground_truth(self) -> dict[str, np.ndarray]:
+        surface = self.surface
+        mask = surface.mask
+        normals = np.where(mask[..., None], surface.normals, np.nan).astype(np.float32)
+        depth = np.where(mask, surface.height_mm, np.nan).astype(np.float32)
+        return {"normals": normals, "depth": depth, "mask": mask, "albedo": surface.albedo.astype(np.float32)}
+
+
+class SimulatedLedController(LedController):
+    name = "simulated"
+
+    def __init__(self, world: SimulatedWorld, *, latency_ms: float = 0.0) -> None:
+        self.world = world
+        self.latency_s = latency_ms / 1000.0
+        self.is_open = False
+
+    @property
+    def led_count(self) -> int:
+        return len(self.world.leds)
+
+    def open(self) -> None:
+        self.world.all_off()
+        self.is_open = True
+
+    def close(self) -> None:
+        self.world.all_off()
+        self.is_open = False
+
+    def _acknowledge(self) -> float:
+        if self.latency_s:
+            time.sleep(self.latency_s)
+        return monotonic_s()
+
+    def set_led(self, led: int, level: float) -> float:
+        self.world.set_led(led, level)
+        return self._acknowledge()
+
+    def all_off(self) -> float:
+        self.world.all_off()
+        return self._acknowledge()
+
+    def info(self) -> dict[str, Any]:
+        return {"backend": self.name, "led_count": self.led_count, "firmware": "simulated"}
+
+    def status(self) -> dict[str, Any]:
+        return {"link": "up" if self.is_open else "closed", "lit": self.world.levels.tolist()}
+
+
+class SimulatedCamera(Camera):
+    """Renders the world; with a frame rate, exposures start on a fixed frame clock."""
+
+    name = "simulated"
+
+    def __init__(self, world: SimulatedWorld, *, frame_rate_hz: float = 0.0) -> None:
+        self.world = world
+        self.frame_period_s = 1.0 / frame_rate_hz if frame_rate_hz > 0 else 0.0
+        self._clock_origin_s = monotonic_s()
+        self._sequence = 0
+        self.is_open = False
+
+    @property
+    def bit_depth(self) -> int:
+        return self.world.bit_depth
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.world.shape
+
+    def open(self) -> None:
+        self.is_open = True
+
+    def close(self) -> None:
+        self.is_open = False
+
+    def _next_exposure_start(self, not_before_s: float) -> float:
+        if not self.frame_period_s:
+            return max(not_before_s, monotonic_s())
+        elapsed = max(not_before_s, monotonic_s()) - self._clock_origin_s
+        return self._clock_origin_s + np.ceil(elapsed / self.frame_period_s) * self.frame_period_s
+
+    def grab(self, *, not_before_s: float, timeout_s: float) -> Frame:
+        deadline = monotonic_s() + timeout_s
+        start = self._next_exposure_start(not_before_s)
+        # The frame is delivered one frame period after its exposure started.
+        delivered = start + self.frame_period_s
+        if delivered > deadline:
+            raise CameraTimeout(f"no frame within {timeout_s:.3f} s")
+        wait = start - monotonic_s()
+        if wait > 0:
+            time.sleep(wait)
+        pixels = self.world.render()
+        wait = delivered - monotonic_s()
+        if wait > 0:
+            time.sleep(wait)
+        self._sequence += 1
+        return Frame(pixels=pixels, bit_depth=self.bit_depth, exposure_start_s=start, sequence=self._sequence)
+
+    def ground_truth(self) -> dict[str, np.ndarray] | None:
+        return self.world.ground_truth()

@@ -1,0 +1,64 @@
+"""Finger segmentation from the frames alone."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from appliance.errors import FingerNotDetected
+
+
+def largest_component(mask: np.ndarray) -> np.ndarray:
+    """The largest 4-connected region of ``mask`` with its holes filled, ``(H, W)`` bool."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4)
+    if count <= 1:
+        return np.zeros(mask.shape, dtype=bool)
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    region = labels == largest
+    # Holes are background components that do not touch the border.
+    background = (~region).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(background, connectivity=4)
+    border_labels = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    holes = (labels > 0) & ~np.isin(labels, border_labels)
+    return region | holes
+
+
+def segment_finger(lit: np.ndarray, *, rim_px: int = 3, min_area_fraction: float = 0.02) -> np.ndarray:
+    """Finger mask from ambient-subtracted frames.
+
+    Parameters
+    ----------
+    lit : (K, H, W) float
+        Frames with ambient subtracted (any scale).
+    rim_px : int
+        Erosion away from the silhouette, whose rim is shadowed under most LEDs.
+    min_area_fraction : float
+        A region smaller than this fraction of the image is not a finger.
+
+    Returns
+    -------
+    (H, W) bool
+
+    Raises
+    ------
+    FingerNotDetected
+        When nothing bright enough and large enough is in view.
+    """
+    # The median over LEDs is high only where most LEDs light the surface: the finger,
+    # not the background, and not one LED's specular glint.
+    brightness = np.median(lit, axis=0).astype(np.float32)
+    top = float(np.percentile(brightness, 99.5))
+    if top <= 0:
+        raise FingerNotDetected("the frames are dark: no finger in view")
+    scaled = np.clip(brightness / top * 255.0, 0, 255).astype(np.uint8)
+    threshold, _ = cv2.threshold(scaled, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    region = largest_component(scaled > threshold)
+    if rim_px > 0:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rim_px + 1, 2 * rim_px + 1))
+        region = cv2.erode(region.astype(np.uint8), kernel) > 0
+        region = largest_component(region)
+    if region.sum() < min_area_fraction * region.size:
+        raise FingerNotDetected(
+            f"no finger detected: the brightest region covers {100 * region.mean():.1f} % of the image"
+        )
+    return region

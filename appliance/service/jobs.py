@@ -1,0 +1,49 @@
+"""Capture jobs: what was asked, where it stands, how it ended."""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import threading
+from typing import Any
+
+STATES = ("queued", "running", "succeeded", "failed", "cancelled")
+FINAL_STATES = ("succeeded", "failed", "cancelled")
+
+
+def utc_now() -> str:
+    return dt.datetime.now(dt.timezone.utc).isoformat(timespec="milliseconds")
+
+
+@dataclasses.dataclass
+class CaptureRequest:
+    leds: list[int] | None = None  # 1-based; None means every LED of the ring
+    label: str | None = None
+
+
+@dataclasses.dataclass
+class Job:
+    id: str
+    request: CaptureRequest
+    state: str = "queued"
+    created: str = dataclasses.field(default_factory=utc_now)
+    started: str | None = None
+    finished: str | None = None
+    timings_s: dict[str, float] = dataclasses.field(default_factory=dict)
+    error: dict[str, Any] | None = None
+    figures: dict[str, Any] = dataclasses.field(default_factory=dict)
+    cancel_event: threading.Event = dataclasses.field(default_factory=threading.Event, repr=False)
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "state": self.state,
+            "label": self.request.label,
+            "leds": self.request.leds,
+            "created": self.created,
+            "started": self.started,
+            "finished": self.finished,
+            "timings_s": self.timings_s,
+            "error": self.error,
+            "figures": self.figures,
+        }

@@ -1,0 +1,157 @@
+"""Reflectance, cast shadows and the sensor of the simulated rig.
+
+``light_transport`` gives the noiseless radiance of the scene under one LED (it is what
+a physically honest camera would integrate); ``expose`` turns radiance into raw sensor
+values with shot and read noise, quantisation and clipping.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+from appliance.config import SceneConfig
+from appliance.simulation.finger import FingerSurface, pixel_coordinates_mm
+
+VIEW = np.array([0.0, 0.0, 1.0])
+
+
+@dataclasses.dataclass(frozen=True)
+class Led:
+    """An LED of the ring in the camera frame.
+
+    ``position_mm`` for a near LED; for a distant one only its direction matters and the
+    light arrives parallel from ``position_mm / |position_mm|``.
+    """
+
+    position_mm: tuple[float, float, float]
+    intensity: float = 1.0
+    anisotropy: float = 0.0
+    near: bool = True
+
+    @property
+    def direction(self) -> np.ndarray:
+        p = np.asarray(self.position_mm, dtype=float)
+        return p / np.linalg.norm(p)
+
+
+def surface_points_mm(surface: FingerSurface) -> np.ndarray:
+    """3D points ``(H, W, 3)`` of the visible surface, mm."""
+    x, y = pixel_coordinates_mm(surface.shape, surface.pixel_pitch_mm)
+    return np.stack([x, y, surface.height_mm], axis=-1)
+
+
+def incident_light(points_mm: np.ndarray, led: Led) -> tuple[np.ndarray, np.ndarray]:
+    """Unit light vectors toward the LED ``(..., 3)`` and irradiance factor ``(...)``.
+
+    The irradiance factor is 1 for a distant LED; for a near one it is the inverse-square
+    falloff normalised to the origin, ``(|P| / |P - X|)^2``, times the emission lobe
+    ``(a . -l)^mu`` about the LED's axis ``a``, which points at the origin.
+    """
+    if not led.near:
+        light = np.broadcast_to(led.direction, points_mm.shape)
+        return light, np.full(points_mm.shape[:-1], led.intensity)
+    position = np.asarray(led.position_mm, dtype=float)
+    to_led = position - points_mm
+    distance = np.linalg.norm(to_led, axis=-1)
+    light = to_led / distance[..., None]
+    falloff = (np.linalg.norm(position) / distance) ** 2
+    axis = -position / np.linalg.norm(position)
+    emission = np.clip(-(light @ axis), 0.0, None) ** led.anisotropy
+    return light, led.intensity * falloff * emission
+
+
+def cast_shadow(surface: FingerSurface, light: np.ndarray, *, max_steps: int = 96) -> np.ndarray:
+    """True where the path from the surface toward the light is blocked, ``(H, W)`` bool.
+
+    Marches each pixel's ray over the height field with steps that start at a pixel
+    (thin ridges shadow their neighbours) and grow geometrically (the finger's body shadows
+    the background far away).
+    """
+    height = surface.height_mm.astype(np.float32)
+    pitch = surface.pixel_pitch_mm
+    rows, cols = surface.shape
+    col_grid, row_grid = np.meshgrid(np.arange(cols, dtype=np.float32), np.arange(rows, dtype=np.float32))
+    horizontal = np.hypot(light[..., 0], light[..., 1])
+    horizontal = np.maximum(horizontal, 1e-6)
+    # Per horizontal pixel travelled: column, row and height change of the ray.
+    dcol = (light[..., 0] / horizontal).astype(np.float32)
+    drow = (-light[..., 1] / horizontal).astype(np.float32)
+    dz = (light[..., 2] / horizontal * pitch).astype(np.float32)
+    top = float(height.max())
+    blocked = np.zeros(surface.shape, dtype=bool)
+    travelled, step = 0.0, 0.75
+    for _ in range(max_steps):
+        travelled += step
+        step = min(step * 1.08, 16.0)
+        ray_z = height + dz * travelled
+        if float(ray_z.min()) > top:
+            break
+        sampled = cv2.remap(
+            height,
+            col_grid + dcol * travelled,
+            row_grid + drow * travelled,
+            interpolation=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        # A margin of a fifth of a pixel in height keeps a smooth surface from shadowing itself.
+        blocked |= sampled > ray_z + 0.2 * pitch
+    return blocked
+
+
+def light_transport(surface: FingerSurface, led: Led, scene: SceneConfig) -> np.ndarray:
+    """Noiseless radiance ``(H, W)`` float32 under one LED at full level.
+
+    Lambertian diffuse term (blurred by subsurface scattering), a Blinn-Phong specular
+    lobe of the skin's oil film, attached and cast shadows. Radiance is in units where a
+    white Lambertian surface facing a distant LED of intensity 1 gives 1.
+    """
+    points = surface_points_mm(surface)
+    light, irradiance = incident_light(points, led)
+    cos_incidence = np.einsum("hwc,hwc->hw", surface.normals, light)
+    lit = cos_incidence > 0
+    if scene.cast_shadows:
+        lit &= ~cast_shadow(surface, light)
+    diffuse = surface.albedo * np.clip(cos_incidence, 0.0, None) * irradiance * lit
+    if scene.subsurface_blur_mm > 0:
+        sigma_px = scene.subsurface_blur_mm / surface.pixel_pitch_mm
+        diffuse = cv2.GaussianBlur(diffuse.astype(np.float32), (0, 0), sigma_px).astype(float)
+    radiance = diffuse
+    if scene.reflectance == "lambertian+specular" and scene.specular_strength > 0:
+        half = light + VIEW
+        half /= np.linalg.norm(half, axis=-1, keepdims=True)
+        cos_half = np.clip(np.einsum("hwc,hwc->hw", surface.normals, half), 0.0, None)
+        specular = scene.specular_strength * cos_half**scene.specular_shininess * irradiance * lit
+        # The background is matte; only skin carries the oil film.
+        radiance = radiance + specular * surface.mask
+    return radiance.astype(np.float32)
+
+
+def ambient_radiance(surface: FingerSurface, scene: SceneConfig) -> np.ndarray:
+    """Room light ``(H, W)`` float32 in full-scale units: soft, from above, uneven."""
+    rows, cols = surface.shape
+    gradient = np.linspace(0.7, 1.3, cols, dtype=np.float32)[None, :].repeat(rows, axis=0)
+    skylight = 0.5 + 0.5 * surface.normals[..., 2]
+    return (scene.ambient_level * gradient * skylight * surface.albedo / scene.albedo).astype(np.float32)
+
+
+def expose(
+    full_scale_fraction: np.ndarray,
+    *,
+    bit_depth: int,
+    scene: SceneConfig,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Raw sensor values from light in full-scale units, with noise, quantisation, clipping.
+
+    Returns ``(H, W)`` uint8 for 8-bit sensors, else uint16 holding ``bit_depth`` bits.
+    """
+    electrons = np.clip(full_scale_fraction, 0.0, None) * scene.full_well_electrons
+    noisy = electrons + rng.standard_normal(electrons.shape, dtype=np.float32) * np.sqrt(
+        electrons + scene.read_noise_electrons**2
+    )
+    full_scale = 2**bit_depth - 1
+    values = np.rint(noisy / scene.full_well_electrons * full_scale)
+    return np.clip(values, 0, full_scale).astype(np.uint8 if bit_depth == 8 else np.uint16)

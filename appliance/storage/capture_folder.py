@@ -1,0 +1,340 @@
+"""Capture folders (``capture.json`` beside the images) and DiLiGenT-layout folders.
+
+Reading validates everything: a folder from outside is untrusted input, and every
+problem is a ``BadInput`` that names the file or key at fault.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from appliance.errors import BadInput
+from appliance.pipeline.lights import LightSet
+
+CAPTURE_FORMAT = "fingerprint-capture"
+CAPTURE_VERSION = 1
+
+
+@dataclasses.dataclass
+class CaptureData:
+    """A capture ready for the pipeline.
+
+    frames : (K, H, W) raw values; ambient, ambient_after : (H, W) or None;
+    lights : K lights; led_numbers : the 1-based LED of each frame.
+    """
+
+    frames: np.ndarray
+    lights: LightSet
+    bit_depth: int
+    led_numbers: list[int]
+    ambient: np.ndarray | None = None
+    ambient_after: np.ndarray | None = None
+    pixel_pitch_mm: float | None = None
+    mask: np.ndarray | None = None
+    truth: dict[str, np.ndarray] | None = None
+    metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def select_leds(self, led_numbers: list[int]) -> "CaptureData":
+        """The capture restricted to the given LEDs (1-based, as people number them)."""
+        missing = [n for n in led_numbers if n not in self.led_numbers]
+        if missing:
+            raise BadInput(f"LED {missing[0]} is not in this capture; it has LEDs {self.led_numbers}")
+        if len(set(led_numbers)) < 3:
+            raise BadInput(f"at least 3 distinct LEDs are needed, got {sorted(set(led_numbers))}")
+        indices = [self.led_numbers.index(n) for n in dict.fromkeys(led_numbers)]
+        return dataclasses.replace(
+            self,
+            frames=self.frames[indices],
+            lights=self.lights.subset(indices),
+            led_numbers=[self.led_numbers[i] for i in indices],
+        )
+
+
+def read_image(path: Path, *, what: str) -> np.ndarray:
+    """A single-channel image at its stored bit depth; colour is averaged to grey."""
+    if not path.is_file():
+        raise BadInput(f"{what}: {path.name} is missing")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise BadInput(f"{what}: {path.name} is not a readable image")
+    if image.ndim == 3:
+        if image.shape[2] == 4:
+            image = image[..., :3]
+        image = image.mean(axis=2).astype(np.float32)
+    if image.dtype not in (np.uint8, np.uint16, np.float32):
+        raise BadInput(f"{what}: {path.name} has unsupported pixel type {image.dtype}")
+    return image
+
+
+def _vector(value: Any, *, what: str) -> np.ndarray:
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise BadInput(f"{what} must be a list of 3 numbers, got {value!r}")
+    try:
+        vector = np.array([float(v) for v in value])
+    except (TypeError, ValueError):
+        raise BadInput(f"{what} must be a list of 3 numbers, got {value!r}") from None
+    if not np.isfinite(vector).all():
+        raise BadInput(f"{what} must be finite, got {value!r}")
+    return vector
+
+
+def _number(value: Any, *, what: str, positive: bool = False, minimum: float | None = None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise BadInput(f"{what} must be a number, got {value!r}")
+    if positive and value <= 0:
+        raise BadInput(f"{what} must be positive, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise BadInput(f"{what} must be at least {minimum}, got {value!r}")
+    return float(value)
+
+
+def _stack(images: list[np.ndarray], names: list[str]) -> np.ndarray:
+    shapes = {image.shape for image in images}
+    if len(shapes) > 1:
+        first = images[0].shape
+        odd = next(n for n, image in zip(names, images) if image.shape != first)
+        raise BadInput(f"images differ in size: {names[0]} is {first[1]}x{first[0]}, {odd} is "
+                       f"{images[names.index(odd)].shape[1]}x{images[names.index(odd)].shape[0]}")
+    dtypes = {image.dtype for image in images}
+    if len(dtypes) > 1:
+        raise BadInput(f"images differ in bit depth: {sorted(str(d) for d in dtypes)}")
+    return np.stack(images)
+
+
+def _check_bit_depth(images: np.ndarray, bit_depth: int, names: list[str]) -> None:
+    limit = 2**bit_depth - 1
+    if images.dtype == np.uint8 and bit_depth != 8:
+        raise BadInput(f"capture.json says bit_depth {bit_depth} but the images are 8-bit")
+    if images.dtype == np.uint16 and bit_depth <= 8:
+        raise BadInput(f"capture.json says bit_depth {bit_depth} but the images are 16-bit")
+    for name, image in zip(names, images):
+        if image.max() > limit:
+            raise BadInput(f"{name} has values up to {int(image.max())}, above the {bit_depth}-bit maximum {limit}")
+
+
+def read_capture_folder(folder: Path) -> CaptureData:
+    """Read and validate a capture folder (``capture.json`` and its images)."""
+    folder = Path(folder)
+    meta_path = folder / "capture.json"
+    if not folder.is_dir():
+        raise BadInput(f"{folder} is not a folder")
+    if not meta_path.is_file():
+        raise BadInput(f"{folder} has no capture.json")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise BadInput(f"capture.json is not valid JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise BadInput("capture.json must hold a JSON object")
+    for key in ("format", "version", "bit_depth", "leds"):
+        if key not in meta:
+            raise BadInput(f"capture.json lacks the required key {key!r}")
+    if meta["format"] != CAPTURE_FORMAT:
+        raise BadInput(f"capture.json format is {meta['format']!r}, expected {CAPTURE_FORMAT!r}")
+    if meta["version"] != CAPTURE_VERSION:
+        raise BadInput(f"capture.json version {meta['version']!r} is not supported (only {CAPTURE_VERSION})")
+    bit_depth = meta["bit_depth"]
+    if bit_depth not in (8, 10, 12, 14, 16) or isinstance(bit_depth, bool):
+        raise BadInput(f"capture.json bit_depth must be one of 8, 10, 12, 14, 16, got {bit_depth!r}")
+    leds = meta["leds"]
+    if not isinstance(leds, list) or len(leds) < 3:
+        count = len(leds) if isinstance(leds, list) else "no list of"
+        raise BadInput(f"capture.json needs at least 3 LEDs, has {count}")
+    pitch = meta.get("pixel_pitch_mm")
+    if pitch is not None:
+        pitch = _number(pitch, what="pixel_pitch_mm", positive=True)
+
+    vectors, near, intensities, anisotropy, images, names, numbers = [], [], [], [], [], [], []
+    for position, led in enumerate(leds, start=1):
+        what = f"LED {position}"
+        if not isinstance(led, dict) or not isinstance(led.get("image"), str):
+            raise BadInput(f"{what} in capture.json needs an 'image' file name")
+        has_direction, has_position = "direction" in led, "position_mm" in led
+        if has_direction == has_position:
+            raise BadInput(f"{what} needs exactly one of 'direction' and 'position_mm'")
+        if has_direction:
+            vector = _vector(led["direction"], what=f"{what} direction")
+            if np.linalg.norm(vector) < 1e-9:
+                raise BadInput(f"{what} direction has zero length")
+            vectors.append(vector / np.linalg.norm(vector))
+        else:
+            vector = _vector(led["position_mm"], what=f"{what} position_mm")
+            if vector[2] <= 0:
+                raise BadInput(f"{what} position_mm must lie above the reference plane (z > 0), got {vector.tolist()}")
+            vectors.append(vector)
+        near.append(has_position)
+        intensities.append(_number(led.get("intensity", 1.0), what=f"{what} intensity", positive=True))
+        anisotropy.append(_number(led.get("anisotropy", 0.0), what=f"{what} anisotropy", minimum=0.0))
+        numbers.append(int(led.get("led", position)))
+        name = _safe_name(folder, led["image"], what=what)
+        names.append(name)
+        images.append(read_image(folder / name, what=what))
+
+    frames = _stack(images, names)
+    extra_images: dict[str, np.ndarray | None] = {}
+    for key in ("ambient", "ambient_after"):
+        if meta.get(key):
+            name = _safe_name(folder, meta[key], what=key)
+            image = read_image(folder / name, what=key)
+            if image.shape != frames.shape[1:] or image.dtype != frames.dtype:
+                raise BadInput(f"{key} image {name} does not match the LED images in size or bit depth")
+            extra_images[key] = image
+    _check_bit_depth(frames, bit_depth, names)
+    truth = read_truth(folder / "truth") if (folder / "truth").is_dir() else None
+    return CaptureData(
+        frames=frames,
+        lights=LightSet(np.array(vectors), np.array(near), np.array(intensities), np.array(anisotropy)),
+        bit_depth=bit_depth,
+        led_numbers=numbers,
+        ambient=extra_images.get("ambient"),
+        ambient_after=extra_images.get("ambient_after"),
+        pixel_pitch_mm=pitch,
+        truth=truth,
+        metadata=meta,
+    )
+
+
+def _safe_name(folder: Path, name: str, *, what: str) -> str:
+    """A file name inside ``folder``; names that climb out of it are refused."""
+    if not isinstance(name, str) or not name:
+        raise BadInput(f"{what}: the image name must be a non-empty string")
+    resolved = (folder / name).resolve()
+    if folder.resolve() not in resolved.parents:
+        raise BadInput(f"{what}: image {name!r} lies outside the capture folder")
+    return name
+
+
+def read_truth(folder: Path) -> dict[str, np.ndarray]:
+    truth: dict[str, np.ndarray] = {}
+    for key in ("normals", "depth"):
+        path = folder / f"{key}.npy"
+        if path.is_file():
+            truth[key] = np.load(path, allow_pickle=False)
+    if (folder / "mask.png").is_file():
+        truth["mask"] = read_image(folder / "mask.png", what="truth mask") > 0
+    return truth
+
+
+def write_truth(folder: Path, truth: dict[str, np.ndarray]) -> None:
+    """Write ground truth (``normals.npy``, ``depth.npy``, ``mask.png``) into a new ``folder``."""
+    folder.mkdir()
+    np.save(folder / "normals.npy", truth["normals"].astype(np.float32))
+    np.save(folder / "depth.npy", truth["depth"].astype(np.float32))
+    if not cv2.imwrite(str(folder / "mask.png"), truth["mask"].astype(np.uint8) * 255):
+        raise OSError("could not write truth/mask.png")
+
+
+def write_capture_folder(folder: Path, data: CaptureData, *, extra: dict[str, Any] | None = None) -> None:
+    """Write ``data`` as a capture folder into the existing, empty ``folder``."""
+    def save(name: str, image: np.ndarray) -> str:
+        if not cv2.imwrite(str(folder / name), image):
+            raise OSError(f"could not write {name}")
+        return name
+
+    leds = []
+    for index, (number, frame) in enumerate(zip(data.led_numbers, data.frames)):
+        entry: dict[str, Any] = {"led": number, "image": save(f"led{number}.png", frame)}
+        vector = data.lights.vectors[index].tolist()
+        entry["position_mm" if data.lights.near[index] else "direction"] = vector
+        entry["intensity"] = float(data.lights.intensities[index])
+        if data.lights.anisotropy[index]:
+            entry["anisotropy"] = float(data.lights.anisotropy[index])
+        leds.append(entry)
+    meta: dict[str, Any] = {
+        "format": CAPTURE_FORMAT,
+        "version": CAPTURE_VERSION,
+        "bit_depth": data.bit_depth,
+        "leds": leds,
+    }
+    if data.pixel_pitch_mm is not None:
+        meta["pixel_pitch_mm"] = data.pixel_pitch_mm
+    if data.ambient is not None:
+        meta["ambient"] = save("ambient.png", data.ambient)
+    if data.ambient_after is not None:
+        meta["ambient_after"] = save("ambient_after.png", data.ambient_after)
+    meta.update(extra or {})
+    if data.truth:
+        write_truth(folder / "truth", data.truth)
+    (folder / "capture.json").write_text(json.dumps(meta, indent=2), encoding="utf-8")
+
+
+def read_diligent_folder(folder: Path, *, pixel_pitch_mm: float | None = None) -> CaptureData:
+    """Read a DiLiGenT-layout folder: ``filenames.txt``, ``light_directions.txt``, ...
+
+    Light directions are taken in the design's camera frame as they are. Colour images are
+    averaged to grey, with per-channel light intensities averaged the same way.
+    """
+    folder = Path(folder)
+    names_file, directions_file = folder / "filenames.txt", folder / "light_directions.txt"
+    for required in (names_file, directions_file):
+        if not required.is_file():
+            raise BadInput(f"{folder} has no {required.name}")
+    names = [line.strip() for line in names_file.read_text(encoding="utf-8").splitlines() if line.strip()]
+    directions = _read_table(directions_file, columns=3)
+    if len(directions) != len(names):
+        raise BadInput(f"{len(names)} images in filenames.txt but {len(directions)} light directions")
+    if len(names) < 3:
+        raise BadInput(f"at least 3 images are needed, filenames.txt lists {len(names)}")
+    intensities = np.ones(len(names))
+    intensity_file = folder / "light_intensities.txt"
+    if intensity_file.is_file():
+        table = _read_table(intensity_file, columns=None)
+        if len(table) != len(names):
+            raise BadInput(f"light_intensities.txt has {len(table)} rows for {len(names)} images")
+        intensities = table.mean(axis=1)
+        if np.any(intensities <= 0):
+            raise BadInput("light_intensities.txt has a non-positive intensity")
+    images = [read_image(folder / _safe_name(folder, name, what=f"image {i}"), what=f"image {i}")
+              for i, name in enumerate(names, start=1)]
+    frames = _stack(images, names)
+    mask = None
+    if (folder / "mask.png").is_file():
+        mask = read_image(folder / "mask.png", what="mask") > 0
+        if mask.shape != frames.shape[1:]:
+            raise BadInput(f"mask.png is {mask.shape[1]}x{mask.shape[0]}, images are {frames.shape[2]}x{frames.shape[1]}")
+    bit_depth = 8 if frames.dtype == np.uint8 else 16
+    if frames.dtype == np.float32:  # averaged colour: keep the source's depth
+        bit_depth = 8 if frames.max() <= 255 else 16
+    return CaptureData(
+        frames=frames,
+        lights=LightSet.distant(directions, intensities),
+        bit_depth=bit_depth,
+        led_numbers=list(range(1, len(names) + 1)),
+        pixel_pitch_mm=pixel_pitch_mm,
+        mask=mask,
+        metadata={"source": "diligent"},
+    )
+
+
+def _read_table(path: Path, *, columns: int | None) -> np.ndarray:
+    try:
+        table = np.atleast_2d(np.loadtxt(path, dtype=float))
+    except ValueError as exc:
+        raise BadInput(f"{path.name}: not a table of numbers ({exc})") from None
+    if columns is not None and table.shape[1] != columns:
+        raise BadInput(f"{path.name}: expected {columns} numbers per line, got {table.shape[1]}")
+    if not np.isfinite(table).all():
+        raise BadInput(f"{path.name}: contains non-finite numbers")
+    return table
+
+
+def read_input_folder(folder: Path, *, pixel_pitch_mm: float | None = None) -> CaptureData:
+    """A capture folder, or a DiLiGenT-layout folder when there is no ``capture.json``."""
+    folder = Path(folder)
+    if (folder / "capture.json").is_file():
+        data = read_capture_folder(folder)
+        if pixel_pitch_mm is not None:
+            data.pixel_pitch_mm = pixel_pitch_mm
+        return data
+    if (folder / "filenames.txt").is_file():
+        return read_diligent_folder(folder, pixel_pitch_mm=pixel_pitch_mm)
+    if not folder.is_dir():
+        raise BadInput(f"{folder} is not a folder")
+    raise BadInput(f"{folder} is neither a capture folder (capture.json) nor a DiLiGenT folder (filenames.txt)")

@@ -1,0 +1,101 @@
+"""The results folder of the design, and the artifacts served from it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from appliance.errors import BadInput, NotFound
+from appliance.pipeline.reconstruct import Reconstruction
+from appliance.pipeline.ridges import PPI_500_MM
+from appliance.storage import formats
+
+# Artifact name -> (array file, preview PNG, formats offered).
+ARTIFACTS: dict[str, tuple[str | None, str, tuple[str, ...]]] = {
+    "depth": ("depth.npy", "depth.png", ("npy", "png", "tiff")),
+    "normals": ("normals.npy", "normals.png", ("npy", "png", "tiff")),
+    "albedo": ("albedo.npy", "albedo.png", ("npy", "png", "tiff")),
+    "confidence": ("confidence.npy", "confidence.png", ("npy", "png", "tiff")),
+    "mask": (None, "mask.png", ("png", "npy", "tiff")),
+    "ridges": (None, "ridges.png", ("png", "npy", "tiff")),
+    "fingerprint": (None, "fingerprint.png", ("png", "npy", "tiff")),
+}
+
+
+def _write(path: Path, data: bytes) -> None:
+    with open(path, "wb") as handle:
+        handle.write(data)
+
+
+def write_results(
+    folder: Path,
+    result: Reconstruction,
+    *,
+    pixel_pitch_mm: float | None,
+    description: dict[str, Any],
+) -> dict[str, Any]:
+    """Write every file of the results folder into ``folder``; return ``result.json``'s content."""
+    np.save(folder / "normals.npy", result.normals)
+    np.save(folder / "depth.npy", result.depth)
+    np.save(folder / "albedo.npy", result.albedo)
+    np.save(folder / "confidence.npy", result.confidence)
+    _write(folder / "mask.png", formats.png_bytes(result.mask.astype(np.uint8) * 255))
+    _write(folder / "normals.png", formats.png_bytes(formats.normals_preview(result.normals)))
+    _write(folder / "albedo.png", formats.png_bytes(formats.grey_preview(result.albedo)))
+    _write(folder / "confidence.png", formats.png_bytes(
+        np.clip(np.nan_to_num(result.confidence) * 255, 0, 255).astype(np.uint8)))
+    depth_png, offset, scale = formats.depth_png(result.depth)
+    _write(folder / "depth.png", depth_png)
+    _write(folder / "ridges.png", formats.png_bytes(result.ridges))
+    if result.fingerprint is not None:
+        _write(folder / "fingerprint.png", formats.png_bytes(result.fingerprint, dpi=25.4 / PPI_500_MM))
+    unit = "mm" if pixel_pitch_mm is not None else "px"
+    summary = {
+        **description,
+        "depth_unit": unit,
+        "pixel_pitch_mm": pixel_pitch_mm,
+        "depth_png": {f"offset_{unit}": offset, f"scale_{unit}": scale},
+        "timings_s": result.timings_s,
+        "figures": result.figures,
+    }
+    (folder / "result.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return summary
+
+
+def read_summary(folder: Path) -> dict[str, Any]:
+    return json.loads((folder / "result.json").read_text(encoding="utf-8"))
+
+
+def artifact_bytes(folder: Path, artifact: str, fmt: str) -> tuple[bytes, str, dict[str, str]]:
+    """An artifact of a results folder as ``(body, media type, extra headers)``."""
+    if artifact not in ARTIFACTS:
+        raise NotFound(f"no artifact {artifact!r}; available: {', '.join(ARTIFACTS)}")
+    array_file, png_file, offered = ARTIFACTS[artifact]
+    formats.check_format(fmt, offered)
+    if not (folder / png_file).is_file():
+        raise NotFound(f"this capture has no {artifact}")
+    headers: dict[str, str] = {}
+    if fmt == "png":
+        body = (folder / png_file).read_bytes()
+        if artifact == "depth":
+            summary = read_summary(folder)
+            unit = summary.get("depth_unit", "mm")
+            scale = summary["depth_png"]
+            suffix = "mm" if unit == "mm" else "px"
+            headers = {
+                f"X-Depth-Offset-{suffix}": repr(scale[f"offset_{unit}"]),
+                f"X-Depth-Scale-{suffix}": repr(scale[f"scale_{unit}"]),
+            }
+        return body, formats.MEDIA_TYPES["png"], headers
+    if array_file is not None:
+        array = np.load(folder / array_file, allow_pickle=False)
+    else:
+        array = cv2.imread(str(folder / png_file), cv2.IMREAD_UNCHANGED)
+        if array is None:
+            raise BadInput(f"stored {png_file} is unreadable")
+    body = formats.npy_bytes(array) if fmt == "npy" else formats.tiff_bytes(array)
+    return body, formats.MEDIA_TYPES[fmt], headers

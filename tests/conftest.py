@@ -1,0 +1,77 @@
+"""Shared fixtures: small simulated rigs and helpers to write configuration files."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from appliance.config import AppConfig
+
+# A small rig keeps tests quick while ridges still span several pixels (0.45 mm at 0.064 mm).
+SMALL_RIG = {
+    "camera": {"backend": "simulated", "width": 320, "height": 240, "bit_depth": 10},
+    "rig": {"pixel_pitch_mm": 0.064},
+    "simulator": {"finger_width_mm": 12.0, "tip_offset_mm": 2.0},
+}
+
+
+def deep_merge(base: dict, extra: dict) -> dict:
+    merged = dict(base)
+    for key, value in extra.items():
+        merged[key] = deep_merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
+    return merged
+
+
+@pytest.fixture(autouse=True)
+def _clean_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Tests never see the developer's APPLIANCE_* variables."""
+    for name in list(os.environ):
+        if name.startswith("APPLIANCE_"):
+            monkeypatch.delenv(name)
+
+
+@pytest.fixture
+def small_config(tmp_path: Path) -> AppConfig:
+    return AppConfig(**deep_merge(SMALL_RIG, {"store": {"path": str(tmp_path / "store")}}))
+
+
+@pytest.fixture
+def write_config(tmp_path: Path):
+    """Write a config file from a dict merged over the small rig; returns its path."""
+
+    def write(extra: dict | None = None, name: str = "config.yaml") -> Path:
+        data = deep_merge(SMALL_RIG, {"store": {"path": str(tmp_path / "store")}})
+        data = deep_merge(data, extra or {})
+        path = tmp_path / name
+        path.write_text(yaml.safe_dump(data), encoding="utf-8")
+        return path
+
+    return write
+
+
+def render_stack(world) -> tuple[np.ndarray, np.ndarray]:
+    """Ambient frame and one frame per LED of a SimulatedWorld."""
+    world.all_off()
+    ambient = world.render()
+    frames = []
+    for led in range(1, len(world.leds) + 1):
+        world.all_off()
+        world.set_led(led, 1.0)
+        frames.append(world.render())
+    world.all_off()
+    return ambient, np.stack(frames)
+
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def subprocess_env(extra: dict[str, str] | None = None) -> dict[str, str]:
+    """Environment for ``python -m appliance`` in a child: this checkout's code comes first."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("APPLIANCE_")}
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH")) if p)
+    env.update(extra or {})
+    return env

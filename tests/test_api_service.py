@@ -1,0 +1,112 @@
+"""The real service under uvicorn on loopback: capture, poll, download, errors."""
+
+import io
+
+import cv2
+import httpx
+import numpy as np
+import pytest
+import tifffile
+
+from tests.service_process import running_service, wait_for_job
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    from tests.conftest import SMALL_RIG, deep_merge
+    import yaml
+
+    folder = tmp_path_factory.mktemp("svc")
+    config = deep_merge(SMALL_RIG, {"store": {"path": str(folder / "store")}})
+    path = folder / "config.yaml"
+    path.write_text(yaml.safe_dump(config))
+    with running_service(path) as base:
+        with httpx.Client(base_url=base, timeout=30) as client:
+            yield client
+
+
+@pytest.fixture(scope="module")
+def finished_capture(service):
+    response = service.post("/v1/captures", json={"label": "test"})
+    assert response.status_code == 202
+    assert response.headers["location"].endswith(response.json()["id"])
+    record = wait_for_job(service, response.headers["location"])
+    assert record["state"] == "succeeded", record
+    return record
+
+
+def test_status_names_backends_and_versions(service):
+    body = service.get("/v1/status").json()
+    assert body["backends"] == {"leds": "simulated", "camera": "simulated"}
+    assert body["rig"] in ("idle", "capturing", "processing")
+    assert body["version"]
+
+
+def test_depth_downloads_in_three_formats(service, finished_capture):
+    url = f"/v1/captures/{finished_capture['id']}/depth"
+    npy = service.get(url, params={"format": "npy"})
+    assert npy.headers["content-type"] == "application/octet-stream"
+    depth = np.load(io.BytesIO(npy.content))
+    assert depth.dtype == np.float32 and depth.ndim == 2
+    mask = np.isfinite(depth)
+    assert mask.mean() > 0.2
+
+    png = service.get(url, params={"format": "png"})
+    assert png.headers["content-type"] == "image/png"
+    values = cv2.imdecode(np.frombuffer(png.content, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert values.dtype == np.uint16
+    offset = float(png.headers["x-depth-offset-mm"])
+    scale = float(png.headers["x-depth-scale-mm"])
+    decoded = offset + values.astype(float) * scale
+    assert np.array_equal(values > 0, mask)
+    assert np.abs(decoded[mask] - depth[mask]).max() < 2 * scale
+
+    tiff = service.get(url, params={"format": "tiff"})
+    assert tiff.headers["content-type"] == "image/tiff"
+    from_tiff = tifffile.imread(io.BytesIO(tiff.content))
+    assert from_tiff.dtype == np.float32
+    np.testing.assert_array_equal(from_tiff, depth)
+
+
+def test_unknown_capture_is_problem_json(service):
+    response = service.get("/v1/captures/20260101T000000Z-deadbeef")
+    assert response.status_code == 404
+    assert response.headers["content-type"] == "application/problem+json"
+    assert response.json()["type"].endswith("/not_found")
+    malformed = service.get("/v1/captures/..%2F..%2Fetc")
+    assert malformed.status_code == 404
+    assert malformed.headers["content-type"] == "application/problem+json"
+
+
+@pytest.mark.parametrize(
+    "body, where",
+    [({"leds": [1, 2]}, "leds"), ({"leds": "all"}, "leds"), ({"colour": "red"}, "colour"), ({"label": 5}, "label")],
+)
+def test_malformed_body_is_problem_json(service, body, where):
+    response = service.post("/v1/captures", json=body)
+    assert response.status_code == 422
+    assert response.headers["content-type"] == "application/problem+json"
+    assert where in response.json()["detail"]
+
+
+def test_not_json_body(service):
+    response = service.post("/v1/captures", content=b"{oops", headers={"content-type": "application/json"})
+    assert response.status_code == 422
+    assert response.headers["content-type"] == "application/problem+json"
+
+
+def test_led_out_of_range_is_400(service):
+    response = service.post("/v1/captures", json={"leds": [1, 2, 9]})
+    assert response.status_code == 400
+    assert "LED 9" in response.json()["detail"]
+
+
+def test_unknown_format_and_artifact(service, finished_capture):
+    base = f"/v1/captures/{finished_capture['id']}"
+    assert service.get(base + "/depth", params={"format": "bmp"}).status_code == 422
+    assert service.get(base + "/spectrum").status_code == 422
+
+
+def test_openapi_lists_routes(service):
+    schema = service.get("/openapi.json").json()
+    assert {"/v1/status", "/v1/captures", "/v1/captures/{capture_id}"} <= set(schema["paths"])

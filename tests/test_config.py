@@ -1,0 +1,78 @@
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import subprocess_env
+
+from appliance.config import AppConfig, load_config
+from appliance.errors import ConfigError
+
+
+def test_packaged_default_selects_simulated_rig_on_loopback(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no ./config.yaml here
+    config, source = load_config()
+    assert source == "packaged default config.yaml"
+    assert config.leds.backend == "simulated" and config.camera.backend == "simulated"
+    assert config.api.host == "127.0.0.1"
+    assert config.rig.leds.count == 7 and config.rig.leds.elevation_deg == 45
+
+
+def test_search_order_explicit_then_env_then_cwd(tmp_path, monkeypatch, write_config):
+    cwd_file = write_config({"api": {"port": 9001}}, name="config.yaml")
+    env_file = write_config({"api": {"port": 9002}}, name="env.yaml")
+    explicit = write_config({"api": {"port": 9003}}, name="explicit.yaml")
+    monkeypatch.chdir(cwd_file.parent)
+    assert load_config()[0].api.port == 9001
+    monkeypatch.setenv("APPLIANCE_CONFIG", str(env_file))
+    assert load_config()[0].api.port == 9002
+    assert load_config(explicit)[0].api.port == 9003
+
+
+def test_environment_overrides_file(write_config, monkeypatch):
+    path = write_config({"api": {"port": 9001}})
+    monkeypatch.setenv("APPLIANCE_API__PORT", "9100")
+    assert load_config(path)[0].api.port == 9100
+
+
+@pytest.mark.parametrize(
+    "extra, expected",
+    [
+        ({"api": {"port": 70000}}, "api.port = 70000"),
+        ({"camera": {"bit_depth": 9}}, "camera.simulated.bit_depth = 9"),
+        ({"rig": {"light_model": "sunlight"}}, "rig.light_model = 'sunlight'"),
+        ({"capture": {"setle_ms": 3}}, "capture.setle_ms: unknown key"),
+        ({"leds": {"backend": "laser"}}, "leds"),
+    ],
+)
+def test_wrong_value_names_key_value_and_allowed(write_config, extra, expected):
+    path = write_config(extra)
+    with pytest.raises(ConfigError) as error:
+        load_config(path)
+    assert expected in error.value.detail
+
+
+def test_not_yaml_mapping(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("- a\n- b\n")
+    with pytest.raises(ConfigError, match="mapping"):
+        load_config(path)
+
+
+def test_cli_reports_bad_config_without_traceback(write_config):
+    path = write_config({"api": {"port": "many"}})
+    done = subprocess.run(
+        [sys.executable, "-m", "appliance", "--config", str(path), "serve"], capture_output=True, text=True, timeout=60, env=subprocess_env()
+    )
+    assert done.returncode == 2
+    assert "api.port = 'many'" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_ring_positions_are_at_configured_elevation():
+    import numpy as np
+
+    positions = np.array(AppConfig().rig.leds.positions_mm())
+    elevation = np.degrees(np.arcsin(positions[:, 2] / np.linalg.norm(positions, axis=1)))
+    np.testing.assert_allclose(elevation, 45.0)
+    np.testing.assert_allclose(np.linalg.norm(positions, axis=1), 35.0)

@@ -1,0 +1,41 @@
+"""The reconstruction against the simulator's ground truth."""
+
+import numpy as np
+import pytest
+
+from appliance.config import AppConfig
+from appliance.hardware.simulated import SimulatedWorld
+from appliance.pipeline.evaluate import accuracy_figures
+from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct
+from appliance.processing import rig_lights
+from tests.conftest import render_stack
+
+
+def run(config: AppConfig, nominal_height_mm: float | None = None):
+    world = SimulatedWorld.from_config(config)
+    ambient, frames = render_stack(world)
+    truth = world.ground_truth()
+    if nominal_height_mm is None:
+        nominal_height_mm = float(np.median(truth["depth"][truth["mask"]]))
+    settings = ReconstructionSettings(nominal_height_mm=nominal_height_mm)
+    lights = rig_lights(config, list(range(1, len(world.leds) + 1)))
+    result = reconstruct(frames, lights, bit_depth=world.bit_depth, ambient=ambient,
+                         pixel_pitch_mm=config.rig.pixel_pitch_mm, settings=settings)
+    return result, accuracy_figures(result.normals, result.depth, result.mask, truth), truth
+
+
+@pytest.mark.parametrize("light_model", ["distant", "near"])
+def test_lambertian_scene_mean_angular_error_below_3_degrees(light_model):
+    config = AppConfig(rig={"light_model": light_model}, simulator={"reflectance": "lambertian"})
+    result, figures, truth = run(config)
+    assert figures["evaluated_pixels"] > 0.5 * truth["mask"].sum()
+    assert figures["mean_angular_error_deg"] < 3.0, figures
+    assert np.isnan(result.depth[~result.mask]).all()
+    assert np.isfinite(result.depth[result.mask]).all()
+
+
+def test_depth_in_mm_matches_truth_shape():
+    config = AppConfig(rig={"light_model": "distant"}, simulator={"reflectance": "lambertian"})
+    _, figures, _ = run(config)
+    # Depth spans millimetres of finger curvature; the error is tens of micrometres.
+    assert figures["depth_rms_error"] < 0.05, figures
