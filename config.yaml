@@ -65,5 +65,8 @@ pipeline:
   shadow_fraction: 0.06
   saturation_fraction: 0.98
   specular_rejection: true
+  specular_cone_deg: 20.0    # below half the LEDs' angle from the view axis (22.5 for a 45 deg ring)
   near_light_iterations: 3
-  nominal_height_mm: 0.0
+  nominal_height_mm: 0.0     # finger rest height; the start of the residual fit
+  depth_anchor: residual     # residual | nominal
+  integration: dct-pcg       # dct-pcg | preview | multigrid | direct

@@ -127,9 +127,21 @@ class PipelineConfig(Section):
         0.06, ge=0, lt=1, description="Values below this fraction of the pixel's brightest are shadow."
     )
     saturation_fraction: float = Field(0.98, gt=0, le=1, description="Values at or above this of full scale clip.")
-    specular_rejection: bool = Field(True, description="Drop the brightest value when enough lights remain.")
+    specular_rejection: bool = Field(
+        True, description="Rank, specular-cone and outlier rejection of highlights and cast shadows."
+    )
+    specular_cone_deg: float = Field(
+        20.0, ge=0, le=40, description="Drop a light whose half vector is within this angle of the normal."
+    )
     near_light_iterations: int = Field(3, ge=1, le=10, description="Alternations of near-light solve and depth.")
     nominal_height_mm: float = Field(0.0, description="Median height of the finger above z = 0, mm.")
+    depth_anchor: Literal["residual", "nominal"] = Field(
+        "residual",
+        description="Near lights: fix depth's constant by the photometric residual, or at the nominal height.",
+    )
+    integration: Literal["dct-pcg", "preview", "multigrid", "direct"] = Field(
+        "dct-pcg", description="Normal integration solver; preview is fastest and micrometres off."
+    )
 
 
 class AppConfig(BaseSettings):

@@ -56,8 +56,11 @@ def reconstruction_settings(pipeline: PipelineConfig) -> ReconstructionSettings:
         shadow_fraction=pipeline.shadow_fraction,
         saturation_fraction=pipeline.saturation_fraction,
         specular_rejection=pipeline.specular_rejection,
+        specular_cone_deg=pipeline.specular_cone_deg,
         near_light_iterations=pipeline.near_light_iterations,
         nominal_height_mm=pipeline.nominal_height_mm,
+        depth_anchor=pipeline.depth_anchor,
+        integration=pipeline.integration,
     )
 
 

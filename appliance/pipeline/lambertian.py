@@ -12,6 +12,13 @@ import dataclasses
 import numpy as np
 
 MIN_LIGHTS = 3
+# A normal matrix L^T L whose determinant is below this times its trace cubed is too close
+# to singular (lights spanning nearly a plane, about 0.002 in eigenvalue ratio) to solve.
+MIN_CONDITION = 1e-5
+
+
+def well_conditioned(determinant: np.ndarray, trace: np.ndarray) -> np.ndarray:
+    return determinant > MIN_CONDITION * trace**3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -20,22 +27,30 @@ class RejectionSettings:
 
     shadow_fraction
         A value below this fraction of the pixel's brightest valid value is shadow.
-    saturation_level
-        Raw values at or above this are clipped.
     specular_rejection
-        Rank-based rejection of the brightest value and, with 6 or more lights left,
-        the darkest, followed by an outlier test against the Lambertian prediction.
-    outlier_ratio
-        A value more than this fraction above (specular) or below (cast shadow) the
+        Rank-based rejection of the brightest value and, with 6 or more lights left, the
+        darkest, for a first estimate; then refinement rounds that drop values inside the
+        specular cone and values inconsistent with the Lambertian prediction.
+    specular_cone_deg
+        A light whose half vector ``(l + v) / |l + v|`` lies within this angle of the
+        estimated normal sees the skin's specular lobe and is dropped. It must stay below
+        half the LEDs' angle from the view axis (22.5 deg for a 45 deg ring), or a pixel
+        facing the camera would lose every light. 0 disables the test.
+    outlier_above, outlier_below
+        A value more than this fraction above (a highlight) or below (a cast shadow) its
         Lambertian prediction, relative to the pixel's brightest prediction, is dropped.
+    refinement_rounds
+        Rounds of (reject against the current estimate, solve again).
     min_lights
         Never keep fewer values than this (3 for Lambertian, 4 for the HK model).
     """
 
     shadow_fraction: float = 0.06
-    saturation_level: float = np.inf
     specular_rejection: bool = True
-    outlier_ratio: float = 0.12
+    specular_cone_deg: float = 20.0
+    outlier_above: float = 0.08
+    outlier_below: float = 0.2
+    refinement_rounds: int = 2
     min_lights: int = MIN_LIGHTS
 
 
@@ -73,7 +88,7 @@ class PixelSolution:
 
 def initial_validity(
     intensities: np.ndarray,
-    raw: np.ndarray,
+    saturated: np.ndarray,
     dark_floor: np.ndarray | float,
     settings: RejectionSettings,
 ) -> np.ndarray:
@@ -83,12 +98,12 @@ def initial_validity(
     ----------
     intensities : (K, N) float
         Ambient-subtracted values divided by the light's irradiance factor.
-    raw : (K, N) float
-        The raw sensor values, for the saturation test.
+    saturated : (K, N) bool
+        Values the sensor clipped.
     dark_floor : (K, N) or (N,) or float
         Ambient-subtracted values at or below this (in intensity units) are noise.
     """
-    valid = raw < settings.saturation_level
+    valid = ~saturated
     brightest = np.max(np.where(valid, intensities, 0.0), axis=0)
     valid &= intensities > settings.shadow_fraction * brightest
     valid &= intensities > dark_floor
@@ -142,8 +157,8 @@ def solve_distant(intensities: np.ndarray, valid: np.ndarray, directions: np.nda
         if pattern.sum() < MIN_LIGHTS:
             continue
         used = directions[pattern]
-        singular = np.linalg.svd(used, compute_uv=False)
-        if singular[-1] < 0.05 * singular[0]:
+        normal_matrix = used.T @ used
+        if not well_conditioned(np.linalg.det(normal_matrix), np.trace(normal_matrix)):
             continue  # the remaining lights nearly span a plane: the normal is undetermined
         scaled[group] = (np.linalg.pinv(used) @ intensities[np.ix_(pattern, group)]).T
         solved[group] = True
@@ -155,6 +170,10 @@ def solve_per_pixel(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Least squares ``rho n`` per pixel with per-pixel light directions (near lights).
 
+    Each pixel's 3x3 normal equations are solved in closed form (adjugate over
+    determinant), which for millions of tiny systems is several times faster than a
+    batched LAPACK call.
+
     Parameters
     ----------
     intensities : (K, N) float
@@ -165,16 +184,31 @@ def solve_per_pixel(
     -------
     scaled_normals : (N, 3) float64
     solved : (N,) bool
+        At least three values and a well-conditioned system (``well_conditioned``).
     """
-    weighted = directions * valid.T[..., None]
-    normal_matrix = np.einsum("nki,nkj->nij", weighted, directions)
-    rhs = np.einsum("nki,kn->ni", weighted, intensities)
-    # Conditioning test on the normal matrix: the smallest eigenvalue relative to the largest.
-    eigenvalues = np.linalg.eigvalsh(normal_matrix)
-    solved = (valid.sum(axis=0) >= MIN_LIGHTS) & (eigenvalues[:, 0] > 0.0025 * eigenvalues[:, -1])
-    scaled = np.zeros((valid.shape[1], 3))
-    if solved.any():
-        scaled[solved] = np.linalg.solve(normal_matrix[solved], rhs[solved][..., None])[..., 0]
+    weights = valid.T.astype(float)
+    lx, ly, lz = directions[..., 0], directions[..., 1], directions[..., 2]
+    wx, wy, wz = weights * lx, weights * ly, weights * lz
+    a, b, c = (wx * lx).sum(1), (wx * ly).sum(1), (wx * lz).sum(1)
+    d, e, f = (wy * ly).sum(1), (wy * lz).sum(1), (wz * lz).sum(1)
+    values = intensities.T
+    rx, ry, rz = (wx * values).sum(1), (wy * values).sum(1), (wz * values).sum(1)
+    # Adjugate of the symmetric matrix [[a b c] [b d e] [c e f]].
+    co_a, co_b, co_c = d * f - e * e, c * e - b * f, b * e - c * d
+    co_d, co_e, co_f = a * f - c * c, b * c - a * e, a * d - b * b
+    determinant = a * co_a + b * co_b + c * co_c
+    trace = a + d + f
+    solved = (valid.sum(axis=0) >= MIN_LIGHTS) & well_conditioned(determinant, trace)
+    safe = np.where(solved, determinant, 1.0)
+    scaled = np.stack(
+        [
+            (co_a * rx + co_b * ry + co_c * rz) / safe,
+            (co_b * rx + co_d * ry + co_e * rz) / safe,
+            (co_c * rx + co_e * ry + co_f * rz) / safe,
+        ],
+        axis=1,
+    )
+    scaled[~solved] = 0.0
     return scaled, solved
 
 
@@ -198,27 +232,45 @@ def _rms_residual(intensities: np.ndarray, predicted: np.ndarray, valid: np.ndar
     return np.sqrt(squared / np.maximum(valid.sum(axis=0), 1))
 
 
-def outlier_rejection(
+def specular_cone(scaled_normals: np.ndarray, directions: np.ndarray, cone_deg: float) -> np.ndarray:
+    """True where a light's half vector lies within ``cone_deg`` of the normal, ``(K, N)``.
+
+    The camera looks along v = (0, 0, 1); the specular lobe of skin peaks where the normal
+    bisects light and view, whatever the lobe's exact shape.
+    """
+    norms = np.maximum(np.linalg.norm(scaled_normals, axis=1, keepdims=True), 1e-12)
+    normals = scaled_normals / norms
+    half = directions + np.array([0.0, 0.0, 1.0])
+    half = half / np.linalg.norm(half, axis=-1, keepdims=True)
+    if directions.ndim == 2:
+        cosine = half @ normals.T
+    else:
+        cosine = np.einsum("nki,ni->kn", half, normals)
+    return cosine > np.cos(np.radians(cone_deg))
+
+
+def consistent_values(
     intensities: np.ndarray,
     predicted: np.ndarray,
     candidates: np.ndarray,
     *,
-    ratio: float,
+    above: float,
+    below: float,
     min_lights: int,
 ) -> np.ndarray:
     """Keep the candidate values that agree with the Lambertian prediction.
 
-    A value is an outlier when it differs from its prediction by more than ``ratio``
-    times the pixel's brightest prediction (above: a highlight; below: a cast shadow).
-    Where that would leave fewer than ``min_lights`` values, the ``min_lights`` values
-    closest to the prediction are kept instead.
+    A value is inconsistent when it lies more than ``above`` (a highlight) or ``below``
+    (a cast shadow) times the pixel's brightest prediction away from its prediction. Where
+    that leaves fewer than ``min_lights`` values, the ``min_lights`` candidates closest to
+    the prediction are kept instead.
     """
     scale = np.maximum(predicted.max(axis=0), 1e-12)
-    deviation = np.abs(intensities - predicted) / scale
-    keep = candidates & (deviation <= ratio)
+    deviation = (intensities - predicted) / scale
+    keep = candidates & (deviation <= above) & (deviation >= -below)
     short = keep.sum(axis=0) < min_lights
     if short.any():
-        ranked = np.argsort(np.where(candidates[:, short], deviation[:, short], np.inf), axis=0)
+        ranked = np.argsort(np.where(candidates[:, short], np.abs(deviation[:, short]), np.inf), axis=0)
         fallback = np.zeros((candidates.shape[0], int(short.sum())), dtype=bool)
         np.put_along_axis(fallback, ranked[:min_lights], True, axis=0)
         keep[:, short] = fallback & candidates[:, short]
@@ -227,7 +279,7 @@ def outlier_rejection(
 
 def solve_lambertian(
     intensities: np.ndarray,
-    raw: np.ndarray,
+    saturated: np.ndarray,
     directions: np.ndarray,
     *,
     dark_floor: np.ndarray | float = 0.0,
@@ -239,8 +291,8 @@ def solve_lambertian(
     ----------
     intensities : (K, N) float
         Ambient-subtracted values divided by each light's irradiance factor.
-    raw : (K, N) float
-        Raw sensor values (saturation test).
+    saturated : (K, N) bool
+        Values the sensor clipped.
     directions : (K, 3) or (N, K, 3) float
         Unit light vectors: shared (distant lights) or per pixel (near lights).
     dark_floor : float or array broadcastable to (K, N)
@@ -249,30 +301,33 @@ def solve_lambertian(
     Returns
     -------
     PixelSolution
-        Without specular rejection, a plain solve on the shadow- and saturation-free values;
-        with it, rank-based rejection for a robust first estimate, then an outlier test of
-        every candidate value against that estimate and a final solve on the inliers.
+        Without specular rejection, a plain solve on the shadow- and saturation-free values.
+        With it, rank-based rejection gives a robust first estimate; each refinement round
+        then drops, from the shadow- and saturation-free candidates, the values inside the
+        specular cone of the current estimate and those inconsistent with its prediction,
+        and solves again. A pixel whose refit is undetermined keeps its previous estimate.
     """
-    candidates = initial_validity(intensities, raw, dark_floor, settings)
+    candidates = initial_validity(intensities, saturated, dark_floor, settings)
     if not settings.specular_rejection:
-        scaled, solved = _solve(intensities, candidates, directions)
-        predicted = _predict(scaled, directions)
-        return PixelSolution(scaled, candidates, solved, _rms_residual(intensities, predicted, candidates))
-    first_pass = rank_rejection(intensities, candidates, min_lights=settings.min_lights)
-    scaled, solved = _solve(intensities, first_pass, directions)
+        used = candidates
+        scaled, solved = _solve(intensities, used, directions)
+    else:
+        used = rank_rejection(intensities, candidates, min_lights=settings.min_lights)
+        scaled, solved = _solve(intensities, used, directions)
+        for _ in range(settings.refinement_rounds):
+            eligible = candidates
+            if settings.specular_cone_deg > 0:
+                eligible = candidates & ~specular_cone(scaled, directions, settings.specular_cone_deg)
+            keep = consistent_values(
+                intensities, _predict(scaled, directions), eligible,
+                above=settings.outlier_above, below=settings.outlier_below, min_lights=settings.min_lights,
+            )
+            refit, refit_solved = _solve(intensities, keep, directions)
+            scaled = np.where(refit_solved[:, None], refit, scaled)
+            used = np.where(refit_solved[None, :], keep, used)
+            solved |= refit_solved
     predicted = _predict(scaled, directions)
-    inliers = outlier_rejection(
-        intensities, predicted, candidates, ratio=settings.outlier_ratio, min_lights=settings.min_lights
-    )
-    inliers[:, ~solved] = first_pass[:, ~solved]
-    final, final_solved = _solve(intensities, inliers, directions)
-    # Where the refit is undetermined (the inliers span too little) keep the first pass.
-    keep_first = solved & ~final_solved
-    final[keep_first] = scaled[keep_first]
-    inliers[:, keep_first] = first_pass[:, keep_first]
-    final_solved |= solved
-    predicted = _predict(final, directions)
-    return PixelSolution(final, inliers, final_solved, _rms_residual(intensities, predicted, inliers))
+    return PixelSolution(scaled, used, solved, _rms_residual(intensities, predicted, used))
 
 
 def plain_least_squares(intensities: np.ndarray, directions: np.ndarray) -> PixelSolution:

@@ -26,6 +26,12 @@ def largest_component(mask: np.ndarray) -> np.ndarray:
 def segment_finger(lit: np.ndarray, *, rim_px: int = 3, min_area_fraction: float = 0.02) -> np.ndarray:
     """Finger mask from ambient-subtracted frames.
 
+    The brightest value over the LEDs separates skin from background: every skin pixel
+    faces some LED closely, the background is darker, further away and shadowed by the
+    finger. Otsu's threshold on it, the largest region with holes filled, an opening that
+    removes one-pixel spurs (they slow integration and carry no ridge), and an erosion away
+    from the shadowed rim.
+
     Parameters
     ----------
     lit : (K, H, W) float
@@ -44,19 +50,19 @@ def segment_finger(lit: np.ndarray, *, rim_px: int = 3, min_area_fraction: float
     FingerNotDetected
         When nothing bright enough and large enough is in view.
     """
-    # The median over LEDs is high only where most LEDs light the surface: the finger,
-    # not the background, and not one LED's specular glint.
-    brightness = np.median(lit, axis=0).astype(np.float32)
+    brightness = np.max(lit, axis=0).astype(np.float32)
     top = float(np.percentile(brightness, 99.5))
     if top <= 0:
         raise FingerNotDetected("the frames are dark: no finger in view")
     scaled = np.clip(brightness / top * 255.0, 0, 255).astype(np.uint8)
     threshold, _ = cv2.threshold(scaled, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    region = largest_component(scaled > threshold)
+    region = largest_component(scaled > threshold).astype(np.uint8)
+    opening = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+    region = cv2.morphologyEx(region, cv2.MORPH_OPEN, opening)
     if rim_px > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rim_px + 1, 2 * rim_px + 1))
-        region = cv2.erode(region.astype(np.uint8), kernel) > 0
-        region = largest_component(region)
+        region = cv2.erode(region, kernel)
+    region = largest_component(region > 0)
     if region.sum() < min_area_fraction * region.size:
         raise FingerNotDetected(
             f"no finger detected: the brightest region covers {100 * region.mean():.1f} % of the image"

@@ -2,6 +2,12 @@
 
 ``reconstruct`` is the whole pipeline as one pure function: raw frames and lights in,
 arrays out, with per-stage timings.
+
+Near lights give every pixel its own light directions and falloff, which depend on the
+depth being reconstructed. The alternation of solve and integration runs on a coarse
+grid (about 0.16 mm), where it is cheap and where the smooth finger shape that decides
+the lighting is already resolved; one full-resolution solve with the upsampled coarse
+depth, and one full-resolution integration, follow.
 """
 
 from __future__ import annotations
@@ -10,6 +16,7 @@ import dataclasses
 import time
 from typing import Any
 
+import cv2
 import numpy as np
 
 from appliance.errors import BadInput
@@ -17,18 +24,31 @@ from appliance.pipeline.integrate import integrate_normals
 from appliance.pipeline.lambertian import PixelSolution, RejectionSettings, solve_lambertian
 from appliance.pipeline.lights import LightSet, check_not_degenerate
 from appliance.pipeline.mask import segment_finger
-from appliance.pipeline.ridges import ridge_height, ridge_image
+from appliance.pipeline.ridges import masked_blur, ridge_height, ridge_image
 from appliance.pipeline.unroll import unroll
+
+COARSE_PITCH_MM = 0.16
 
 
 @dataclasses.dataclass(frozen=True)
 class ReconstructionSettings:
+    """Options of the pipeline (see ``PipelineConfig`` for their meaning and units)."""
+
     shadow_fraction: float = 0.06
     saturation_fraction: float = 0.98
     specular_rejection: bool = True
+    specular_cone_deg: float = 20.0
     near_light_iterations: int = 3
     nominal_height_mm: float = 0.0
-    integration: str = "multigrid"
+    depth_anchor: str = "residual"
+    integration: str = "dct-pcg"
+
+    def rejection(self) -> RejectionSettings:
+        return RejectionSettings(
+            shadow_fraction=self.shadow_fraction,
+            specular_rejection=self.specular_rejection,
+            specular_cone_deg=self.specular_cone_deg,
+        )
 
 
 @dataclasses.dataclass
@@ -88,6 +108,140 @@ def _confidence(solution: PixelSolution, light_count: int) -> np.ndarray:
     return np.where(solution.solved, redundancy * fit, 0.0)
 
 
+@dataclasses.dataclass(frozen=True)
+class Samples:
+    """The masked pixels of one grid level, as columns.
+
+    lit : (K, N) ambient-subtracted values; saturated : (K, N) bool;
+    dark_floor : (N,) noise floor in the same units as ``lit``; x, y : (N,) mm.
+    """
+
+    lit: np.ndarray
+    saturated: np.ndarray
+    dark_floor: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+
+    def every(self, step: int) -> "Samples":
+        """Every ``step``-th pixel: a sparse, evenly spread subset."""
+        return Samples(self.lit[:, ::step], self.saturated[:, ::step], self.dark_floor[::step],
+                       self.x[::step], self.y[::step])
+
+
+def make_samples(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, mask: np.ndarray,
+                 x: np.ndarray, y: np.ndarray, *, noise_scale: float = 1.0) -> Samples:
+    # Three standard deviations of shot and read noise of the ambient level (raw units);
+    # averaging ``noise_scale**2`` pixels divides it by ``noise_scale``.
+    dark_floor = 3.0 * np.sqrt(ambient[mask] + 4.0) / noise_scale
+    return Samples(lit[:, mask], saturated[:, mask], dark_floor, x[mask], y[mask])
+
+
+def solve_at_heights(samples: Samples, lights: LightSet, heights: np.ndarray | None,
+                     rejection: RejectionSettings) -> PixelSolution:
+    """Robust Lambertian solve with the lights seen from surface points at ``heights`` (mm)."""
+    if lights.any_near:
+        points = np.stack([samples.x, samples.y, heights], axis=1)
+        directions, irradiance = lights.at_points(points)
+        irradiance = irradiance.T
+    else:
+        directions = lights.vectors
+        irradiance = lights.intensities[:, None]
+    return solve_lambertian(samples.lit / irradiance, samples.saturated, directions,
+                            dark_floor=samples.dark_floor / irradiance, settings=rejection)
+
+
+def normal_map(solution: PixelSolution, mask: np.ndarray) -> np.ndarray:
+    """``(H, W, 3)`` normals on the mask; unsolved pixels integrate as flat (confidence 0)."""
+    normals_flat = solution.normals
+    normals_flat[~solution.solved] = (0.0, 0.0, 1.0)
+    normals = np.zeros(mask.shape + (3,))
+    normals[mask] = normals_flat
+    return normals
+
+
+def fit_depth_offset(samples: Samples, lights: LightSet, shape_heights: np.ndarray,
+                     rejection: RejectionSettings, *, around_mm: float, span_mm: float = 8.0,
+                     tolerance_mm: float = 0.1, max_pixels: int = 4000) -> float:
+    """Height offset (mm) that best explains the frames under the near-light model.
+
+    Integration leaves depth unknown up to a constant; under near lights a wrong constant
+    bends every light direction and falloff, so the Lambertian fit gets worse. Golden-
+    section search of the median relative residual over ``around_mm +- span_mm``, on at
+    most ``max_pixels`` evenly spread pixels (the optimum is a single number).
+    """
+    step = max(1, len(shape_heights) // max_pixels)
+    subset, subset_heights = samples.every(step), shape_heights[::step]
+
+    def cost(offset: float) -> float:
+        solution = solve_at_heights(subset, lights, subset_heights + offset, rejection)
+        ok = solution.solved
+        return float(np.median(solution.residual[ok] / np.maximum(solution.albedo[ok], 1e-12)))
+
+    ratio = (np.sqrt(5.0) - 1.0) / 2.0
+    low, high = around_mm - span_mm, around_mm + span_mm
+    left, right = high - ratio * (high - low), low + ratio * (high - low)
+    cost_left, cost_right = cost(left), cost(right)
+    while high - low > tolerance_mm:
+        if cost_left < cost_right:
+            high, right, cost_right = right, left, cost_left
+            left = high - ratio * (high - low)
+            cost_left = cost(left)
+        else:
+            low, left, cost_left = left, right, cost_right
+            right = low + ratio * (high - low)
+            cost_right = cost(right)
+    return (low + high) / 2.0
+
+
+def block_mean(images: np.ndarray, factor: int) -> np.ndarray:
+    """Mean over ``factor x factor`` blocks of the last two axes (remainders dropped)."""
+    *lead, rows, cols = images.shape
+    rows, cols = rows // factor * factor, cols // factor * factor
+    cropped = images[..., :rows, :cols]
+    return cropped.reshape(*lead, rows // factor, factor, cols // factor, factor).mean(axis=(-3, -1))
+
+
+def coarse_depth(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, mask: np.ndarray,
+                 x: np.ndarray, y: np.ndarray, pitch: float, lights: LightSet,
+                 settings: ReconstructionSettings, factor: int) -> tuple[np.ndarray, np.ndarray]:
+    """Smooth finger height (mm) under near lights, by alternation on a coarse grid.
+
+    Returns the coarse depth upsampled to the full grid (filled past the mask so it can
+    be sampled anywhere on it) and the full-grid mask it covers.
+    """
+    coarse_mask = block_mean(mask.astype(np.float32), factor) > 0.999
+    samples = make_samples(
+        block_mean(lit, factor), block_mean(saturated.astype(np.float32), factor) > 0,
+        block_mean(ambient, factor), coarse_mask, block_mean(x, factor), block_mean(y, factor),
+        noise_scale=factor,
+    )
+    rejection = settings.rejection()
+    heights = np.full(samples.x.shape, settings.nominal_height_mm)
+    span_mm = 8.0  # the first search spans any plausible finger rest; later ones refine
+    for _ in range(settings.near_light_iterations):
+        solution = solve_at_heights(samples, lights, heights, rejection)
+        depth = integrate_normals(normal_map(solution, coarse_mask), coarse_mask, pixel_pitch=pitch * factor,
+                                  method=settings.integration)
+        shape_heights = depth[coarse_mask]
+        if settings.depth_anchor == "residual":
+            offset = fit_depth_offset(samples, lights, shape_heights, rejection,
+                                      around_mm=float(np.median(heights - shape_heights)), span_mm=span_mm)
+            span_mm = 1.0
+        else:
+            offset = settings.nominal_height_mm - float(np.median(shape_heights))
+        heights = shape_heights + offset
+    coarse = np.zeros(coarse_mask.shape, dtype=np.float32)
+    coarse[coarse_mask] = heights
+    filled = masked_blur(coarse, coarse_mask, 2.0)
+    filled[coarse_mask] = coarse[coarse_mask]
+    rows, cols = mask.shape
+    upsampled = np.empty((rows, cols), dtype=np.float32)
+    inner = cv2.resize(filled, (coarse_mask.shape[1] * factor, coarse_mask.shape[0] * factor),
+                       interpolation=cv2.INTER_LINEAR)
+    upsampled[:] = np.pad(inner, ((0, rows - inner.shape[0]), (0, cols - inner.shape[1])), mode="edge")
+    return upsampled, coarse_mask
+
+
 def reconstruct(
     frames: np.ndarray,
     lights: LightSet,
@@ -110,6 +264,7 @@ def reconstruct(
         Frame with every LED off; subtracted before solving.
     pixel_pitch_mm : float, optional
         Pixel size on z = 0; without it depth is in pixels and no 500 ppi print is made.
+        Near lights need it.
     mask : (H, W) bool, optional
         Finger mask; segmented from the frames when absent.
     """
@@ -118,12 +273,14 @@ def reconstruct(
     if len(lights) != len(frames):
         raise BadInput(f"{len(frames)} frames but {len(lights)} lights")
     check_not_degenerate(lights)
+    if lights.any_near and pixel_pitch_mm is None:
+        raise BadInput("LEDs given by position_mm need pixel_pitch_mm to place the pixels in mm")
     saturation_level = settings.saturation_fraction * (2**bit_depth - 1)
     raw = np.asarray(frames, dtype=np.float32)
-    ambient_frame = None if ambient is None else np.asarray(ambient, dtype=np.float32)
-    check_frames(raw, ambient_frame, saturation_level)
-    lit = raw - ambient_frame if ambient_frame is not None else raw.copy()
-    np.clip(lit, 0.0, None, out=lit)
+    ambient_frame = np.zeros(raw.shape[1:], np.float32) if ambient is None else np.asarray(ambient, np.float32)
+    check_frames(raw, None if ambient is None else ambient_frame, saturation_level)
+    lit = np.clip(raw - ambient_frame, 0.0, None)
+    saturated = raw >= saturation_level
     shape = raw.shape[1:]
     if mask is None:
         mask = segment_finger(lit)
@@ -132,48 +289,28 @@ def reconstruct(
     timings["mask"] = time.perf_counter() - clock
 
     pitch = pixel_pitch_mm if pixel_pitch_mm is not None else 1.0
-    pixels = lit[:, mask]
-    raw_pixels = raw[:, mask]
-    # Noise floor: three standard deviations of shot and read noise in the ambient frame.
-    ambient_pixels = ambient_frame[mask] if ambient_frame is not None else np.zeros(pixels.shape[1])
-    dark_floor_dn = 3.0 * np.sqrt(ambient_pixels + 4.0)
-    rejection = RejectionSettings(
-        shadow_fraction=settings.shadow_fraction,
-        saturation_level=saturation_level,
-        specular_rejection=settings.specular_rejection,
-    )
     x, y = pixel_grid_mm(shape, pitch)
-    heights = np.full(pixels.shape[1], settings.nominal_height_mm)
-    iterations = settings.near_light_iterations if lights.any_near else 1
-    depth = np.full(shape, np.nan)
-    timings["normals"] = timings["integration"] = 0.0
-    for _ in range(iterations):
+    heights = None
+    if lights.any_near:
         clock = time.perf_counter()
-        if lights.any_near:
-            points = np.stack([x[mask], y[mask], heights], axis=1)
-            directions, irradiance = lights.at_points(points)
-            irradiance = irradiance.T
-        else:
-            directions = lights.vectors
-            irradiance = lights.intensities[:, None]
-        solution = solve_lambertian(
-            pixels / irradiance,
-            raw_pixels,
-            directions,
-            dark_floor=dark_floor_dn / irradiance,
-            settings=rejection,
-        )
-        normals_flat = solution.normals
-        unsolved = ~solution.solved
-        normals_flat[unsolved] = (0.0, 0.0, 1.0)  # integrated as flat, flagged by confidence 0
-        normals = np.zeros(shape + (3,))
-        normals[mask] = normals_flat
-        timings["normals"] += time.perf_counter() - clock
-        clock = time.perf_counter()
-        depth = integrate_normals(normals, mask, pixel_pitch=pitch, method=settings.integration)
-        depth += settings.nominal_height_mm - np.median(depth[mask])
-        heights = depth[mask]
-        timings["integration"] += time.perf_counter() - clock
+        factor = max(1, int(round(COARSE_PITCH_MM / pitch)))
+        smooth_depth, _ = coarse_depth(lit, saturated, ambient_frame, mask, x, y, pitch, lights, settings, factor)
+        heights = smooth_depth[mask]
+        timings["near_light"] = time.perf_counter() - clock
+
+    clock = time.perf_counter()
+    samples = make_samples(lit, saturated, ambient_frame, mask, x, y)
+    solution = solve_at_heights(samples, lights, heights, settings.rejection())
+    normals = normal_map(solution, mask)
+    timings["normals"] = time.perf_counter() - clock
+    clock = time.perf_counter()
+    depth = integrate_normals(normals, mask, pixel_pitch=pitch, method=settings.integration)
+    # The constant: that of the near-light depth where there is one, else the nominal height.
+    if heights is not None:
+        depth += float(np.mean(heights - depth[mask]))
+    else:
+        depth += settings.nominal_height_mm - float(np.median(depth[mask]))
+    timings["integration"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
     relief = ridge_height(depth, mask, pixel_pitch_mm=pitch, sigma_mm=0.5 if pixel_pitch_mm else 12.0)
@@ -188,14 +325,14 @@ def reconstruct(
         out[mask] = values
         return out
 
-    normal_map = np.full(shape + (3,), np.nan, dtype=np.float32)
-    normal_map[mask] = normals_flat
+    normal_out = np.where(mask[..., None], normals, np.nan).astype(np.float32)
     lights_used = np.zeros(shape, dtype=np.uint8)
     lights_used[mask] = solution.lights_used
     confidence = _confidence(solution, len(lights))
+    unsolved = int((~solution.solved).sum())
     return Reconstruction(
         mask=mask,
-        normals=normal_map,
+        normals=normal_out,
         albedo=on_mask(solution.albedo),
         depth=depth.astype(np.float32),
         confidence=on_mask(confidence),
@@ -205,7 +342,7 @@ def reconstruct(
         timings_s=timings,
         figures={
             "mask_pixels": int(mask.sum()),
-            "unsolved_pixels": int(unsolved.sum()),
+            "unsolved_pixels": unsolved,
             "mean_lights_used": float(solution.lights_used.mean()),
             "mean_confidence": float(confidence.mean()),
         },
