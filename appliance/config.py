@@ -109,7 +109,39 @@ class SimulatedCameraConfig(Section):
     frame_rate_hz: float = Field(0.0, ge=0, description="Simulated frame rate; 0 renders on demand.")
 
 
-LedsConfig = Annotated[Union[SimulatedLedsConfig], Field(discriminator="backend")]
+class LedLinkTimingConfig(Section):
+    """Timing of the protocol link shared by the serial and HID controllers."""
+
+    ack_timeout_ms: float = Field(100.0, gt=0, le=10_000, description="Wait for each acknowledgement before re-sending, ms.")
+    retries: int = Field(3, ge=0, le=20, description="Re-sends of an unacknowledged command (same seq) before a timeout.")
+    heartbeat_ms: float = Field(200.0, gt=0, le=900, description=(
+        "Longest silence before a heartbeat, ms; must stay below the firmware's 1000 ms LED-off deadline."))
+    reconnect_initial_ms: float = Field(100.0, gt=0, description="First wait before reconnecting after a loss, ms.")
+    reconnect_max_ms: float = Field(2000.0, gt=0, description="Longest wait between reconnection attempts, ms.")
+
+    @model_validator(mode="after")
+    def _backoff_ordered(self):
+        if self.reconnect_max_ms < self.reconnect_initial_ms:
+            raise ValueError("reconnect_max_ms must be at least reconnect_initial_ms")
+        return self
+
+
+class SerialLedsConfig(LedLinkTimingConfig):
+    backend: Literal["serial"] = "serial"
+    port: str = Field(description="Serial device, preferably its stable /dev/serial/by-id/... link.")
+    baud: int = Field(115200, gt=0, description="Baud rate, bit/s (ignored by USB CDC-ACM devices).")
+
+
+class HidLedsConfig(LedLinkTimingConfig):
+    backend: Literal["hid"] = "hid"
+    vid: int = Field(ge=0, le=0xFFFF, description="USB vendor id (YAML accepts 0x1209).")
+    pid: int = Field(ge=0, le=0xFFFF, description="USB product id.")
+    serial: str | None = Field(None, description="USB serial number string; needed only with several controllers.")
+    report_id: int = Field(0, ge=0, le=255, description="HID report id; 0 for unnumbered reports.")
+    report_size: int = Field(64, ge=8, le=1024, description="Data bytes per HID report, report id excluded.")
+
+
+LedsConfig = Annotated[Union[SimulatedLedsConfig, SerialLedsConfig, HidLedsConfig], Field(discriminator="backend")]
 CameraConfig = Annotated[Union[SimulatedCameraConfig], Field(discriminator="backend")]
 
 

@@ -57,6 +57,20 @@ class ControllerUnavailable(HardwareError):
     title = "LED controller unavailable"
 
 
+class ControllerRefused(HardwareError):
+    """The controller answered with a NACK; ``extra["code"]`` is the protocol error code."""
+
+    problem_type = "controller_refused"
+    title = "LED controller refused a command"
+
+
+class ControllerProtocolError(HardwareError):
+    """The controller sent a well-framed reply that makes no sense (a firmware bug)."""
+
+    problem_type = "controller_protocol_error"
+    title = "LED controller sent a malformed reply"
+
+
 class CameraUnavailable(HardwareError):
     problem_type = "camera_unavailable"
     title = "Camera unavailable"

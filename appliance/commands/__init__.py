@@ -8,4 +8,6 @@ COMMAND_MODULES = (
     "serve",
     "capture",
     "reconstruct",
+    "emulate_leds",
+    "leds",
 )

@@ -43,7 +43,31 @@ def _simulated_camera(config: AppConfig, context: RigContext) -> Camera:
     return SimulatedCamera(context.simulated_world, frame_rate_hz=config.camera.frame_rate_hz)
 
 
-LED_BACKENDS: dict[str, LedFactory] = {"simulated": _simulated_leds}
+def _link_settings(leds):
+    from appliance.hardware.protocol_leds import LinkSettings
+
+    return LinkSettings(
+        ack_timeout_s=leds.ack_timeout_ms / 1000, retries=leds.retries, heartbeat_s=leds.heartbeat_ms / 1000,
+        reconnect_initial_s=leds.reconnect_initial_ms / 1000, reconnect_max_s=leds.reconnect_max_ms / 1000,
+    )
+
+
+def _serial_leds(config: AppConfig, context: RigContext) -> LedController:
+    from appliance.hardware.protocol_leds import ProtocolLedController, SerialTransport
+
+    return ProtocolLedController(SerialTransport(config.leds.port, config.leds.baud), _link_settings(config.leds),
+                                 name="serial", expected_led_count=config.rig.leds.count)
+
+
+def _hid_leds(config: AppConfig, context: RigContext) -> LedController:
+    from appliance.hardware.protocol_leds import HidTransport, ProtocolLedController
+
+    leds = config.leds
+    transport = HidTransport(leds.vid, leds.pid, leds.serial, report_id=leds.report_id, report_size=leds.report_size)
+    return ProtocolLedController(transport, _link_settings(leds), name="hid", expected_led_count=config.rig.leds.count)
+
+
+LED_BACKENDS: dict[str, LedFactory] = {"simulated": _simulated_leds, "serial": _serial_leds, "hid": _hid_leds}
 CAMERA_BACKENDS: dict[str, CameraFactory] = {"simulated": _simulated_camera}
 
 

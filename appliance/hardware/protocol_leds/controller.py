@@ -1,0 +1,128 @@
+"""The controller layer: the ``LedController`` API on top of a ``ControllerLink``.
+
+Translates people's numbering (LED 1 first, levels in [0, 1]) to the wire's (index 0
+first, 16-bit levels), and switches everything off on every error path.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from firmware_protocol import LEVEL_FULL, AllOff, Capability, GetStatus, SetLed, Status
+from firmware_protocol.messages import Request
+
+from appliance.errors import ControllerUnavailable, HardwareError
+from appliance.hardware.interfaces import LedController
+from appliance.hardware.protocol_leds.link import ControllerLink, LinkSettings
+from appliance.hardware.protocol_leds.transport import Transport
+
+log = logging.getLogger(__name__)
+
+
+class ProtocolLedController(LedController):
+    """An LED controller speaking the firmware protocol over any transport.
+
+    Parameters
+    ----------
+    transport : Transport
+        Serial port or HID device.
+    settings : LinkSettings
+        Acknowledgement timeout, retries, heartbeat and reconnection timing.
+    name : str
+        Backend name for reports (``"serial"``, ``"hid"``).
+    expected_led_count : int, optional
+        LEDs the rig configuration uses; ``open`` refuses a controller with fewer.
+    """
+
+    def __init__(self, transport: Transport, settings: LinkSettings = LinkSettings(), *, name: str = "protocol",
+                 expected_led_count: int | None = None) -> None:
+        self.name = name
+        self.link = ControllerLink(transport, settings)
+        self.expected_led_count = expected_led_count
+        self.last_status: Status | None = None
+
+    @property
+    def led_count(self) -> int:
+        if self.link.info is not None:
+            return self.link.info.led_count
+        return self.expected_led_count or 0
+
+    def open(self) -> None:
+        info = self.link.open()
+        if self.expected_led_count is not None and info.led_count < self.expected_led_count:
+            self.link.close()
+            raise ControllerUnavailable(
+                f"the LED controller on {self.link.transport.description} drives {info.led_count} LEDs; "
+                f"the rig configuration expects {self.expected_led_count}"
+            )
+        self._best_effort_off()
+
+    def close(self) -> None:
+        self._best_effort_off()
+        self.link.close()
+
+    def set_led(self, led: int, level: float) -> float:
+        if not 1 <= led <= self.led_count:
+            raise ValueError(f"LED {led} does not exist: this controller has LEDs 1 to {self.led_count}")
+        if not 0.0 <= level <= 1.0:
+            raise ValueError(f"level {level} outside [0, 1]")
+        return self._command(SetLed(index=led - 1, level=round(level * LEVEL_FULL)))
+
+    def all_off(self) -> float:
+        return self._command(AllOff())
+
+    def read_status(self) -> dict[str, Any]:
+        """Ask the controller for its fault flags and temperature."""
+        ack, _ = self._call(GetStatus())
+        status = self.link.parse_data(Status, ack, "GET_STATUS")
+        self.last_status = status
+        return _describe_status(status)
+
+    def info(self) -> dict[str, Any]:
+        info = self.link.info
+        described: dict[str, Any] = {"backend": self.name, "port": self.link.transport.description,
+                                     "led_count": self.led_count}
+        if info is not None:
+            described.update({
+                "protocol": f"{info.protocol_major}.{info.protocol_minor}",
+                "firmware": info.firmware,
+                "serial_number": info.serial_number,
+                "capabilities": [flag.name for flag in Capability if info.capabilities & flag],
+                "boot_id": f"{info.boot_id:#010x}",
+            })
+        return described
+
+    def status(self) -> dict[str, Any]:
+        status = self.link.snapshot()
+        status["info"] = self.info()
+        if self.last_status is not None:
+            status["controller"] = _describe_status(self.last_status)
+        return status
+
+    def _command(self, message: Request) -> float:
+        _, acknowledged_s = self._call(message)
+        return acknowledged_s
+
+    def _call(self, message: Request):
+        try:
+            return self.link.request(message)
+        except HardwareError:
+            self._best_effort_off()
+            raise
+
+    def _best_effort_off(self) -> None:
+        try:
+            self.link.request(AllOff())
+        except HardwareError as exc:
+            # Nothing more to do from here: the firmware's watchdog switches them off.
+            log.warning("could not switch the LEDs off: %s", exc.detail)
+
+
+def _describe_status(status: Status) -> dict[str, Any]:
+    return {
+        "faults": status.faults(),
+        "temperature_c": status.temperature_c,
+        "lit": [index + 1 for index in range(32) if status.lit_mask >> index & 1],
+        "uptime_ms": status.uptime_ms,
+    }

@@ -1,0 +1,22 @@
+"""Shared helpers for the LED controller tests."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from appliance.hardware.protocol_leds import LinkSettings
+
+# Short timings keep the fault tests fast; the emulator's watchdog is set to match.
+FAST_LINK = LinkSettings(ack_timeout_s=0.04, retries=2, heartbeat_s=0.05, reconnect_initial_s=0.02,
+                         reconnect_max_s=0.1)
+WATCHDOG_S = 0.3
+
+
+def wait_until(condition: Callable[[], object], timeout_s: float = 3.0) -> None:
+    """Poll ``condition`` until it holds; fail the test after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"condition not met within {timeout_s} s")
+        time.sleep(0.005)
