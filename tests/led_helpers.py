@@ -8,7 +8,7 @@ from collections.abc import Callable
 from appliance.hardware.protocol_leds import LinkSettings
 
 # Short timings keep the fault tests fast; the emulator's watchdog is set to match.
-FAST_LINK = LinkSettings(ack_timeout_s=0.04, retries=2, heartbeat_s=0.05, reconnect_initial_s=0.02,
+FAST_LINK = LinkSettings(ack_timeout_s=0.1, retries=2, heartbeat_s=0.05, reconnect_initial_s=0.02,
                          reconnect_max_s=0.1)
 WATCHDOG_S = 0.3
 

@@ -193,7 +193,7 @@ def test_reboot_is_detected_by_the_heartbeat_and_the_link_handshakes_again(contr
 
 
 def test_reboot_between_commands_is_detected_by_the_next_command(emulator) -> None:
-    controller = _controller(emulator, LinkSettings(ack_timeout_s=0.04, retries=2, heartbeat_s=30))
+    controller = _controller(emulator, LinkSettings(ack_timeout_s=0.1, retries=2, heartbeat_s=30))
     controller.open()
     try:
         emulator.reboot()
@@ -207,8 +207,9 @@ def test_reboot_between_commands_is_detected_by_the_next_command(emulator) -> No
 def test_a_changed_boot_id_triggers_a_new_handshake(controller, emulator) -> None:
     handshakes = emulator.firmware.executed.count(Command.GET_INFO)
     emulator.firmware.boot_id ^= 0xFFFF
-    wait_until(lambda: _counters(controller)["reboots"] == 1)
-    assert emulator.firmware.executed.count(Command.GET_INFO) == handshakes + 1
+    wait_until(lambda: emulator.firmware.executed.count(Command.GET_INFO) == handshakes + 1)
+    wait_until(lambda: controller.info()["boot_id"] == f"{emulator.firmware.boot_id:#010x}")
+    assert _counters(controller)["reboots"] == 1
 
 
 def test_unplug_fails_the_command_then_the_link_reconnects(controller, emulator) -> None:

@@ -105,11 +105,9 @@ class ProtocolLedController(LedController):
         return acknowledged_s
 
     def _call(self, message: Request):
-        try:
-            return self.link.request(message)
-        except HardwareError:
-            self._best_effort_off()
-            raise
+        # ALL_OFF goes out under the same lock as the failed command, before a heartbeat
+        # could find the link broken and leave the LEDs to the firmware's watchdog.
+        return self.link.request(message, fallback=AllOff())
 
     def _best_effort_off(self) -> None:
         try:

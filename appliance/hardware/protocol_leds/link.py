@@ -120,25 +120,39 @@ class ControllerLink:
             self.transport.close()
             self.state = LinkState.CLOSED
 
-    def request(self, message: Request) -> tuple[Ack, float]:
+    def request(self, message: Request, *, fallback: Request | None = None) -> tuple[Ack, float]:
         """Send ``message`` and return its ACK with the instant it arrived.
+
+        If it fails and ``fallback`` is given, ``fallback`` is sent at once (best effort,
+        before any heartbeat can take the link) and the original error raised.
 
         Raises ``ControllerTimeout`` (no reply after the retries),
         ``ControllerRefused`` (NACK), ``ControllerUnavailable`` (link down or lost),
         ``ControllerProtocolError`` (malformed reply).
         """
         with self._lock:
-            if self.state is not LinkState.UP:
-                detail = f": {self.last_error}" if self.last_error else ""
-                raise ControllerUnavailable(f"LED controller link is {self.state.value}{detail}")
             try:
-                return self._exchange(message)
-            except ControllerRefused as exc:
-                if exc.extra.get("code") != ErrorCode.NO_SESSION:
-                    raise
-                # The controller rebooted and forgot the session: handshake, then once more.
-                self._note_reboot("it answered NO_SESSION")
-                return self._exchange(message)
+                return self._request_locked(message)
+            except HardwareError:
+                if fallback is not None and self.state is LinkState.UP:
+                    try:
+                        self._exchange(fallback)
+                    except HardwareError as exc:
+                        log.warning("%s after a failure failed too: %s", fallback.COMMAND.name, exc.detail)
+                raise
+
+    def _request_locked(self, message: Request) -> tuple[Ack, float]:
+        if self.state is not LinkState.UP:
+            detail = f": {self.last_error}" if self.last_error else ""
+            raise ControllerUnavailable(f"LED controller link is {self.state.value}{detail}")
+        try:
+            return self._exchange(message)
+        except ControllerRefused as exc:
+            if exc.extra.get("code") != ErrorCode.NO_SESSION:
+                raise
+            # The controller rebooted and forgot the session: handshake, then once more.
+            self._note_reboot("it answered NO_SESSION")
+            return self._exchange(message)
 
     def snapshot(self) -> dict:
         """State, identity and counters for status reports (no I/O)."""
