@@ -26,6 +26,38 @@ rig:
 leds:
   backend: simulated
   latency_ms: 0.2
+  # A real controller (protocol: firmware_protocol/PROTOCOL.md), over USB serial:
+  #   backend: serial
+  #   port: /dev/serial/by-id/usb-...-if00   # stable across replugs, unlike /dev/ttyACM0
+  #   baud: 115200
+  #   ack_timeout_ms: 100     # wait per attempt before re-sending (same seq)
+  #   retries: 3
+  #   heartbeat_ms: 200       # below the firmware's 1000 ms LED-off deadline
+  #   reconnect_initial_ms: 100
+  #   reconnect_max_ms: 2000
+  # or over USB HID (same timing keys):
+  #   backend: hid
+  #   vid: 0x1209
+  #   pid: 0x4c44
+  #   serial: LR-0042         # only needed with several controllers
+  #   report_id: 0            # 0: unnumbered reports
+  #   report_size: 64         # data bytes per report
+  # A real controller (protocol: firmware_protocol/PROTOCOL.md), over USB serial:
+  #   backend: serial
+  #   port: /dev/serial/by-id/usb-...-if00   # stable across replugs, unlike /dev/ttyACM0
+  #   baud: 115200
+  #   ack_timeout_ms: 100     # wait per attempt before re-sending (same seq)
+  #   retries: 3
+  #   heartbeat_ms: 200       # below the firmware's 1000 ms LED-off deadline
+  #   reconnect_initial_ms: 100
+  #   reconnect_max_ms: 2000
+  # or over USB HID (same timing keys):
+  #   backend: hid
+  #   vid: 0x1209
+  #   pid: 0x4c44
+  #   serial: LR-0042         # only needed with several controllers
+  #   report_id: 0            # 0: unnumbered reports
+  #   report_size: 64         # data bytes per report
 
 camera:
   backend: simulated

@@ -94,6 +94,21 @@ def test_list_shows_serial_and_hid_devices(run, monkeypatch) -> None:
     assert "hid     1209:4c44 serial LR-0042  Acme LED ring  /dev/hidraw3" in out
 
 
+def test_every_documented_fault_parses() -> None:
+    from appliance.commands.emulate_leds import Schedule, parse_fault
+    from appliance.hardware.emulator import FaultPlan
+    from firmware_protocol import ErrorCode
+
+    faults, schedule, refusals = FaultPlan(), Schedule(), {}
+    for text in ("drop-acks=2", "drop-all-acks", "delay-ms=30", "corrupt=4", "garbage=3", "refuse=set_led:fault",
+                 "refuse=HEARTBEAT", "reboot-after-s=1.5", "unplug=2:0.5"):
+        parse_fault(text, faults, schedule, refusals)
+    assert faults == FaultPlan(drop_replies=2, drop_all_replies=True, reply_delay_s=0.03, corrupt_replies=4,
+                               garbage_before_reply=b"\x01\x02\x03")
+    assert refusals == {Command.SET_LED: ErrorCode.FAULT, Command.HEARTBEAT: ErrorCode.BUSY}
+    assert schedule == Schedule(reboot_after_s=1.5, unplug=(2.0, 0.5))
+
+
 def test_unknown_faults_are_bad_input(run) -> None:
     code, _, err = run("emulate-leds", "--leds", "3", "--fault", "explode=1")
     assert code == 2 and "unknown fault 'explode'" in err and "drop-acks=N" in err

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import os
 import time
 
 import pytest
 from led_helpers import FAST_LINK, WATCHDOG_S, wait_until
 
-from firmware_protocol import Ack, Command, ErrorCode, Info, encode_message
+from firmware_protocol import Ack, Command, ErrorCode, Frame, Info, encode_frame, encode_message
 
 from appliance.errors import ControllerProtocolError, ControllerRefused, ControllerTimeout, ControllerUnavailable
 from appliance.hardware.emulator import FirmwareIdentity, PtyFirmwareEmulator
@@ -80,7 +79,7 @@ def test_stale_input_is_flushed_before_the_handshake(emulator) -> None:
         # A reply still in flight from a previous session lands just after the port opens.
         def open(self) -> None:
             super().open()
-            os.write(emulator._fds[0], stale)
+            emulator.inject(stale)
             wait_until(lambda: self._port.in_waiting >= len(stale))
 
     controller = ProtocolLedController(ReplyLeftFromLastSession(emulator.port), FAST_LINK)
@@ -225,6 +224,44 @@ def test_unplug_fails_the_command_then_the_link_reconnects(controller, emulator)
     assert _counters(controller)["reconnects"] == 1
     controller.set_led(2, 1.0)
     assert emulator.lit() == {2: 0xFFFF}
+
+
+def test_reconnection_backs_off_while_the_device_is_away(emulator) -> None:
+    opens = []
+
+    class CountingTransport(SerialTransport):
+        def open(self) -> None:
+            opens.append(time.monotonic())
+            super().open()
+
+    controller = ProtocolLedController(CountingTransport(emulator.port), FAST_LINK)
+    with controller:
+        emulator.unplug()
+        wait_until(lambda: controller.status()["link"] == "reconnecting")
+        time.sleep(0.6)
+        emulator.replug()
+        wait_until(lambda: controller.status()["link"] == "up")
+    gaps = [later - earlier for earlier, later in zip(opens[1:], opens[2:])]
+    # Back-off doubles from 20 ms up to the 100 ms cap: about 8 attempts in 0.6 s, not 30.
+    assert 3 <= len(gaps) <= 12
+    assert max(gaps) >= FAST_LINK.reconnect_max_s * 0.9
+
+
+def test_malformed_replies_are_clear_errors_and_leave_the_leds_off(controller, emulator) -> None:
+    controller.set_led(1, 1.0)
+    honest_handle = emulator.firmware.handle
+
+    def handle(frame: Frame, now_s: float) -> bytes:
+        reply = honest_handle(frame, now_s)
+        if frame.command == Command.SET_LED:
+            return encode_frame(Frame(frame.seq, Command.ACK, b""))  # an ACK must echo the command
+        return reply
+
+    emulator.firmware.handle = handle
+    with pytest.raises(ControllerProtocolError, match=r"malformed reply to SET_LED \(seq \d+\): ACK payload"):
+        controller.set_led(2, 1.0)
+    assert emulator.lit() == {}
+    assert _counters(controller)["malformed_replies"] == 1
 
 
 def test_a_silent_controller_is_reopened_once_it_answers_again(controller, emulator) -> None:

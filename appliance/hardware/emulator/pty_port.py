@@ -49,7 +49,8 @@ class PtyFirmwareEmulator:
         self._fds: tuple[int, int] | None = None
         self._outgoing: list[tuple[float, int, bytes]] = []
         self._order = 0
-        self._requests: queue.SimpleQueue[threading.Event] = queue.SimpleQueue()
+        # Unplug requests (an Event to set once closed) and bytes to inject, for the I/O thread.
+        self._requests: queue.SimpleQueue[threading.Event | bytes] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="led-emulator", daemon=True)
         self.path = ""
@@ -92,6 +93,10 @@ class PtyFirmwareEmulator:
     def lit(self) -> dict[int, int]:
         """LEDs that are on, ``{led_1based: wire_level}``."""
         return self.endpoint.lit()
+
+    def inject(self, data: bytes) -> None:
+        """Send raw bytes to the host now: line noise, or a reply left from an old session."""
+        self._requests.put(data)
 
     def reboot(self) -> None:
         """Reset the firmware mid-session; the port stays open."""
@@ -140,8 +145,7 @@ class PtyFirmwareEmulator:
     def _serve(self) -> None:
         while not self._stop.is_set():
             while not self._requests.empty():
-                self._close_pty()
-                self._requests.get().set()
+                self._handle_request(self._requests.get())
             if self._fds is None:
                 self._stop.wait(POLL_S)
                 continue
@@ -152,7 +156,18 @@ class PtyFirmwareEmulator:
                 self._stop.wait(POLL_S)
         self._close_pty()
         while not self._requests.empty():
-            self._requests.get().set()
+            request = self._requests.get()
+            if isinstance(request, threading.Event):
+                request.set()
+
+    def _handle_request(self, request: threading.Event | bytes) -> None:
+        # Requests from other threads, run here so that only this thread touches the fds.
+        if isinstance(request, threading.Event):
+            self._close_pty()
+            request.set()
+        elif self._fds is not None:
+            heapq.heappush(self._outgoing, (time.monotonic(), self._order, request))
+            self._order += 1
 
     def _serve_once(self, master: int) -> None:
         now = time.monotonic()

@@ -101,9 +101,10 @@ class ControllerLink:
             self._stop.clear()
             try:
                 self._connect()
-            except HardwareError:
+            except HardwareError as exc:
                 self.transport.close()
                 self.state = LinkState.CLOSED
+                self.last_error = exc.detail
                 raise
         self._keeper = threading.Thread(target=self._keep, name="led-link", daemon=True)
         self._keeper.start()
