@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import logging
+import random
 import threading
 import time
 
@@ -87,7 +88,10 @@ class ControllerLink:
         self.last_error: str | None = None
         self.counters = LinkCounters()
         self._decoder = StreamDecoder()
-        self._seq = 0
+        # A random start makes it unlikely that a new host process's first requests repeat,
+        # byte for byte, the last request of a previous one, which the firmware would take
+        # for a retry and not execute.
+        self._seq = random.randrange(256)
         self._last_sent_s = 0.0
         self._lock = threading.Lock()
         self._stop = threading.Event()
