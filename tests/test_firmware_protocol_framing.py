@@ -58,6 +58,20 @@ def test_a_frame_cut_by_a_byte_turned_zero_yields_no_fragment() -> None:
     assert decoder.dropped > 0 and set(decoder.drops) <= {"cobs", "length", "crc"}
 
 
+def test_a_fragment_whose_tail_happens_to_be_a_valid_crc_is_caught_by_the_length_byte() -> None:
+    from cobs import cobs
+
+    # A frame whose payload holds, by bad luck, the CRC of the bytes before it: cut right
+    # after that (noise turned the next byte into 0x00), the first piece passes the CRC.
+    header_and_start = bytes((6, 9, 0x02, 0x11, 0x22))
+    payload = b"\x11\x22" + crc16(header_and_start).to_bytes(2, "little") + b"\x33\x44"
+    assert decode_frame(encode_frame(Frame(9, 0x02, payload))[:-1]).payload == payload
+    fragment = cobs.encode(header_and_start + crc16(header_and_start).to_bytes(2, "little"))
+    decoder = StreamDecoder()
+    assert decoder.feed(fragment + DELIMITER) == []
+    assert decoder.drops == {"length": 1}
+
+
 @pytest.mark.parametrize(
     ("run", "reason"),
     [

@@ -57,6 +57,8 @@ class LinkSettings:
 
 
 class LinkState(str, enum.Enum):
+    """``up``: handshaken; ``down``: just lost; ``reconnecting``: reopening with back-off."""
+
     CLOSED = "closed"
     UP = "up"
     DOWN = "down"
