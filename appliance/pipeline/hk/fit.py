@@ -2,9 +2,9 @@
 
 Every pixel is an independent 4-unknown problem ``(p, q, rho, s)``; all pixels still
 iterating advance together (batched 4x4 eigen-decompositions, no loop over pixels).
-The Hessian is Jacobi-scaled and its eigenvalues replaced by their absolute values,
-floored, so that every step is a descent direction even where the exact Hessian is
-indefinite. ``s >= 0`` and ``rho >= 1e-6 * rho_start > 0`` are kept by projected Newton
+The Hessian is Jacobi-scaled; where it is positive definite the step is the exact
+Newton step (batched Cholesky), elsewhere its eigenvalues are replaced by their absolute
+values, floored, so that every step is a descent direction. ``s >= 0`` and ``rho >= 1e-6 * rho_start > 0`` are kept by projected Newton
 (an unknown on, or stepping across, its bound is held there while the others take the
 Newton step); ``n_z > 0`` is kept by the gradient chart. Pixels that the HK term
 explains alone do end on the rho bound, so it has to be a bound the fit can reach and
@@ -191,13 +191,13 @@ def fit_hk(
         value, gradient, hessian = energy_derivatives(
             unknowns[active], measured[active], pixel_lights, usable[active], **model_options
         )
-        direction, decrement, condition = _projected_newton_direction(
+        direction, decrement, held = _projected_newton_direction(
             unknowns[active], lower_bounds[active], gradient, hessian
         )
         done = (decrement <= tolerance * signal[active]) | (decrement <= _ROUNDOFF_DECREMENT * value)
-        well_posed = condition <= max_condition
-        status[active[done & well_posed]] = FitStatus.CONVERGED
-        status[active[done & ~well_posed]] = FitStatus.ILL_CONDITIONED
+        well_posed = _scaled_condition(hessian[done], held[done]) <= max_condition
+        status[active[done][well_posed]] = FitStatus.CONVERGED
+        status[active[done][~well_posed]] = FitStatus.ILL_CONDITIONED
         if iteration == max_iterations:
             status[active[~done]] = FitStatus.ITERATION_CAP
             break
@@ -314,42 +314,25 @@ def _projected_newton_direction(
     direction : ndarray, (M, 4)
     decrement : ndarray, (M,)
         ``-g . direction >= 0``.
-    condition : ndarray, (M,)
-        Condition number of the Jacobi-scaled Hessian of the free unknowns; inf where
-        it is not positive definite.
+    held : ndarray, (M, 2), bool
+        rho and s held on their bounds for this direction.
     """
     room = unknowns[:, _BOUNDED] - lower_bounds
     pushed_out = gradient[:, _BOUNDED] > 0.0
     held = pushed_out & (room <= 0.0)
-    direction, condition = _newton_direction(gradient, hessian, held)
+    direction = _newton_direction(*_reduced(gradient, hessian, held))
     crossing = pushed_out & ~held & (room + direction[:, _BOUNDED] < 0.0)
     again = np.flatnonzero(crossing.any(axis=1))
     if again.size:
-        retried, condition[again] = _newton_direction(gradient[again], hessian[again], held[again] | crossing[again])
+        held[again] |= crossing[again]
+        retried = _newton_direction(*_reduced(gradient[again], hessian[again], held[again]))
         retried[:, _BOUNDED] = np.where(crossing[again], -room[again], retried[:, _BOUNDED])
         direction[again] = retried
-    return direction, -np.sum(gradient * direction, axis=1), condition
+    return direction, -np.sum(gradient * direction, axis=1), held
 
 
-def _newton_direction(gradient: np.ndarray, hessian: np.ndarray, held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Newton direction from a positive-definite modification of the Hessian.
-
-    Parameters
-    ----------
-    gradient : ndarray, (M, 4)
-    hessian : ndarray, (M, 4, 4)
-    held : ndarray, (M, 2), bool
-        rho and s to keep fixed (their direction is 0).
-
-    Returns
-    -------
-    direction : ndarray, (M, 4)
-        ``-(H_mod)^-1 g`` in the free unknowns, a descent direction wherever their
-        gradient is not 0.
-    condition : ndarray, (M,)
-        Condition number of the Jacobi-scaled exact Hessian of the free unknowns; inf
-        where it is not positive definite.
-    """
+def _reduced(gradient: np.ndarray, hessian: np.ndarray, held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Copies of gradient and Hessian with the held rho, s (``held`` (M, 2)) decoupled."""
     gradient, hessian = gradient.copy(), hessian.copy()
     for column, unknown in enumerate(_BOUNDED):
         rows = held[:, column]
@@ -357,21 +340,91 @@ def _newton_direction(gradient: np.ndarray, hessian: np.ndarray, held: np.ndarra
         hessian[rows, unknown, :] = 0.0
         hessian[rows, :, unknown] = 0.0
         hessian[rows, unknown, unknown] = 1.0  # decoupled, and harmless to the scaling
+    return gradient, hessian
+
+
+def _jacobi_scaled(hessian: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``D^-1/2 H D^-1/2`` with D the diagonal of H, and ``D^1/2`` as (M, 4).
+
+    The scaling makes the eigenvalue floor and the condition number independent of the
+    units of rho and s (s is hundreds of times larger than rho on skin).
+    """
     diagonal = np.abs(np.diagonal(hessian, axis1=1, axis2=2))
-    # Jacobi scaling makes the eigenvalue floor and the condition number independent of
-    # the units of rho and s (s is hundreds of times larger than rho on skin)
     scale = np.sqrt(np.maximum(diagonal, 1e-30 * diagonal.max(axis=1, keepdims=True) + np.finfo(float).tiny))
-    scaled = hessian / (scale[:, :, None] * scale[:, None, :])
-    eigenvalues, eigenvectors = np.linalg.eigh(scaled)
-    magnitude = np.abs(eigenvalues)
-    floor = _EIGENVALUE_FLOOR * np.maximum(magnitude.max(axis=1, keepdims=True), np.finfo(float).tiny)
-    modified = np.maximum(magnitude, floor)
+    return hessian / (scale[:, :, None] * scale[:, None, :]), scale
+
+
+def _newton_direction(gradient: np.ndarray, hessian: np.ndarray) -> np.ndarray:
+    """Newton direction ``-(H_mod)^-1 g`` from a positive-definite modification of H.
+
+    Parameters
+    ----------
+    gradient : ndarray, (M, 4)
+    hessian : ndarray, (M, 4, 4)
+
+    Returns
+    -------
+    ndarray, (M, 4)
+        A descent direction wherever the gradient is not 0. Where the scaled Hessian
+        is safely positive definite this is the exact Newton step (by Cholesky); where
+        not, its eigenvalues are replaced by their magnitudes, floored.
+    """
+    scaled, scale = _jacobi_scaled(hessian)
     scaled_gradient = gradient / scale
-    coefficients = np.einsum("mji,mj->mi", eigenvectors, scaled_gradient) / modified
-    direction = -np.einsum("mij,mj->mi", eigenvectors, coefficients) / scale
+    scaled_direction, definite = _cholesky_solve(scaled, -scaled_gradient)
+    indefinite = np.flatnonzero(~definite)
+    if indefinite.size:
+        eigenvalues, eigenvectors = np.linalg.eigh(scaled[indefinite])
+        magnitude = np.abs(eigenvalues)
+        floor = _EIGENVALUE_FLOOR * np.maximum(magnitude.max(axis=1, keepdims=True), np.finfo(float).tiny)
+        coefficients = np.einsum("mji,mj->mi", eigenvectors, scaled_gradient[indefinite]) / np.maximum(magnitude, floor)
+        scaled_direction[indefinite] = -np.einsum("mij,mj->mi", eigenvectors, coefficients)
+    return scaled_direction / scale
+
+
+def _cholesky_solve(matrices: np.ndarray, right_sides: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Solve ``A x = b`` for a batch of small symmetric matrices by Cholesky.
+
+    ``np.linalg.cholesky`` fails the whole batch if one matrix is not positive
+    definite; this loops over the 4 columns instead, vectorised over the batch, and
+    flags each matrix whose pivots drop below the eigenvalue floor.
+
+    Parameters
+    ----------
+    matrices : ndarray, (M, 4, 4)
+        Jacobi-scaled (unit diagonal), so the floor is relative.
+    right_sides : ndarray, (M, 4)
+
+    Returns
+    -------
+    solution : ndarray, (M, 4)
+        Meaningful where ``definite``.
+    definite : ndarray, (M,), bool
+    """
+    size = matrices.shape[1]
+    factor = np.zeros_like(matrices)
+    definite = np.ones(len(matrices), dtype=bool)
+    for j in range(size):
+        pivot = matrices[:, j, j] - np.sum(factor[:, j, :j] ** 2, axis=1)
+        definite &= pivot > _EIGENVALUE_FLOOR
+        factor[:, j, j] = np.sqrt(np.where(definite, pivot, 1.0))
+        for i in range(j + 1, size):
+            factor[:, i, j] = (matrices[:, i, j] - np.sum(factor[:, i, :j] * factor[:, j, :j], axis=1)) / factor[:, j, j]
+    forward = np.zeros_like(right_sides)
+    for i in range(size):
+        forward[:, i] = (right_sides[:, i] - np.sum(factor[:, i, :i] * forward[:, :i], axis=1)) / factor[:, i, i]
+    solution = np.zeros_like(right_sides)
+    for i in reversed(range(size)):
+        solution[:, i] = (forward[:, i] - np.sum(factor[:, i + 1:, i] * solution[:, i + 1:], axis=1)) / factor[:, i, i]
+    return solution, definite
+
+
+def _scaled_condition(hessian: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """Condition number (M,) of the Jacobi-scaled Hessian of the unknowns not held;
+    inf where it is not positive definite."""
+    eigenvalues = np.linalg.eigvalsh(_jacobi_scaled(_reduced(np.zeros(hessian.shape[:2]), hessian, held)[1])[0])
     with np.errstate(divide="ignore"):
-        condition = np.where(eigenvalues[:, 0] > 0.0, eigenvalues[:, -1] / eigenvalues[:, 0], np.inf)
-    return direction, condition
+        return np.where(eigenvalues[:, 0] > 0.0, eigenvalues[:, -1] / eigenvalues[:, 0], np.inf)
 
 
 def _line_search(unknowns, lower_bounds, start_energy, gradient, direction, measured, lights, usable, model_options):
