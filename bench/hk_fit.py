@@ -64,10 +64,11 @@ def main() -> None:
     lambertian_s = median_seconds(lambda: lambertian_solve(intensities, lights), args.repeats)
     start_normals, start_rho = lambertian_solve(intensities, lights)
     fits = []
-    hk_s = median_seconds(
-        lambda: fits.append(fit_hk(intensities, lights, valid, start_normals, start_rho, params=params, model=args.model)),
-        args.repeats,
-    )
+
+    def hk_fit() -> None:
+        fits.append(fit_hk(intensities, lights, valid, start_normals, start_rho, params=params, model=args.model))
+
+    hk_s = median_seconds(hk_fit, args.repeats)
     fit = fits[-1]
     per_pixel_us = {name: 1e6 * seconds / args.pixels for name, seconds in (("lambertian", lambertian_s), ("hk", hk_s))}
     print(f"{args.pixels} pixels, {args.lights} lights, model {args.model}, set {args.parameter_set}, "

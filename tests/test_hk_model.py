@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from appliance.pipeline.hk import (
     PARAMETER_SET_A,
@@ -192,7 +194,7 @@ def test_derivatives_with_near_lights_match_finite_differences():
     points = np.column_stack([rng.uniform(-8, 8, (count, 2)), np.zeros(count)])
     to_leds = led_ring(6)[None] * 25.0 - points[:, None, :]
     lights = to_leds / np.linalg.norm(to_leds, axis=2, keepdims=True)
-    unknowns = np.column_stack([rng.normal(0, 0.5, (count, 2)), rng.uniform(0.2, 1.0, count), rng.uniform(1, 300, count)])
+    unknowns = np.column_stack([rng.normal(0, 0.5, (count, 2)), rng.uniform(0.2, 1, count), rng.uniform(1, 300, count)])
     keep = away_from_shadow_edge(unknowns, lights)
     finite_difference_check(unknowns[keep], rng.uniform(0, 1, (keep.sum(), 6)), lights[keep],
                             np.ones((keep.sum(), 6), dtype=bool),
@@ -334,6 +336,23 @@ def test_iteration_cap_falls_back_and_counts():
     assert np.all(fit.status[fit.fallback] == FitStatus.ITERATION_CAP) and fit.fallback.any()
     assert np.all(fit.iterations <= 1)
     np.testing.assert_array_equal(fit.normals[fit.fallback], start_normals[fit.fallback])
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), model=st.sampled_from([1, 2]), light_count=st.integers(3, 8))
+def test_fit_output_is_always_finite(seed, model, light_count):
+    rng = np.random.default_rng(seed)
+    count = 40
+    intensities = rng.choice([-1.0, 0.0, 1e-3, 1.0, 1e3, np.nan, np.inf], (count, light_count)) * rng.random(
+        (count, light_count))
+    start_normals = rng.normal(size=(count, 3))
+    start_rho = rng.choice([0.0, 0.5, np.nan], count)
+    fit = fit_hk(intensities, led_ring(light_count), rng.random((count, light_count)) > 0.3,
+                 np.abs(start_normals), start_rho, params=PARAMETER_SET_A, model=model)
+    for result in (fit.normals, fit.rho, fit.strength, fit.energy):
+        assert np.all(np.isfinite(result))
+    assert np.all(fit.fallback == (fit.status != FitStatus.CONVERGED))
+    assert np.all(fit.strength >= 0) and np.all(fit.rho[~fit.fallback] > 0)
 
 
 def test_shape_mismatch_is_refused():

@@ -4,9 +4,10 @@ Every pixel is an independent 4-unknown problem ``(p, q, rho, s)``; all pixels s
 iterating advance together (batched 4x4 eigen-decompositions, no loop over pixels).
 The Hessian is Jacobi-scaled; where it is positive definite the step is the exact
 Newton step (batched Cholesky), elsewhere its eigenvalues are replaced by their absolute
-values, floored, so that every step is a descent direction. ``s >= 0`` and ``rho >= 1e-6 * rho_start > 0`` are kept by projected Newton
-(an unknown on, or stepping across, its bound is held there while the others take the
-Newton step); ``n_z > 0`` is kept by the gradient chart. Pixels that the HK term
+values, floored, so that every step is a descent direction. ``s >= 0`` and
+``rho >= 1e-6 * rho_start > 0`` are kept by projected Newton (an unknown on, or stepping
+across, its bound is held there while the others take the Newton step); ``n_z > 0`` is
+kept by the gradient chart. Pixels that the HK term
 explains alone do end on the rho bound, so it has to be a bound the fit can reach and
 converge on, not a barrier it approaches forever.
 
@@ -183,7 +184,9 @@ def fit_hk(
     iterations = np.zeros(pixel_count, dtype=np.int64)
 
     active = np.flatnonzero(status == _FITTING)
-    current_energy[active] = energy(unknowns[active], measured[active], _rows(lights, active), usable[active], **model_options)
+    current_energy[active] = energy(
+        unknowns[active], measured[active], _rows(lights, active), usable[active], **model_options
+    )
     for iteration in range(max_iterations + 1):
         if active.size == 0:
             break
@@ -261,7 +264,9 @@ def _check_shapes(intensities, lights, valid, start_normals, start_rho) -> None:
     pixel_count, light_count = intensities.shape
     expected_lights = {(light_count, 3), (pixel_count, light_count, 3)}
     if lights.shape not in expected_lights:
-        raise ValueError(f"lights must be (K, 3) or (N, K, 3) for N, K = {pixel_count}, {light_count}, got {lights.shape}")
+        raise ValueError(
+            f"lights must be (K, 3) or (N, K, 3) for N, K = {pixel_count}, {light_count}, got {lights.shape}"
+        )
     if np.shape(valid) != intensities.shape:
         raise ValueError(f"valid must have the shape of intensities {intensities.shape}, got {np.shape(valid)}")
     if start_normals.shape != (pixel_count, 3) or start_rho.shape != (pixel_count,):
@@ -409,7 +414,8 @@ def _cholesky_solve(matrices: np.ndarray, right_sides: np.ndarray) -> tuple[np.n
         definite &= pivot > _EIGENVALUE_FLOOR
         factor[:, j, j] = np.sqrt(np.where(definite, pivot, 1.0))
         for i in range(j + 1, size):
-            factor[:, i, j] = (matrices[:, i, j] - np.sum(factor[:, i, :j] * factor[:, j, :j], axis=1)) / factor[:, j, j]
+            dot = np.sum(factor[:, i, :j] * factor[:, j, :j], axis=1)
+            factor[:, i, j] = (matrices[:, i, j] - dot) / factor[:, j, j]
     forward = np.zeros_like(right_sides)
     for i in range(size):
         forward[:, i] = (right_sides[:, i] - np.sum(factor[:, i, :i] * forward[:, :i], axis=1)) / factor[:, i, i]

@@ -37,7 +37,9 @@ from appliance.pipeline.hk.parameters import (
 UNKNOWN_COUNT = 4
 """Unknowns per pixel, in this order in every ``(N, 4)`` array: p, q, rho, s."""
 
-SCHLICK_R0 = ((REFRACTIVE_INDEX_AIR - REFRACTIVE_INDEX_EPIDERMIS) / (REFRACTIVE_INDEX_AIR + REFRACTIVE_INDEX_EPIDERMIS)) ** 2
+SCHLICK_R0 = (
+    (REFRACTIVE_INDEX_AIR - REFRACTIVE_INDEX_EPIDERMIS) / (REFRACTIVE_INDEX_AIR + REFRACTIVE_INDEX_EPIDERMIS)
+) ** 2
 
 # Below this cos_i the single-scattering term is exp(-sigma_t d / cos_i) ~ 0 anyway; the
 # floor keeps 1/cos_i^4 in the second derivatives finite so that 0 * inf never happens.
@@ -214,7 +216,8 @@ def radiance_jet(
     p, q, rho, s = (unknowns[:, j, None] for j in range(UNKNOWN_COUNT))
     l_x, l_y, l_z = _light_components(lights)
 
-    # cos_r = 1/w and cos_i = u/w with w = sqrt(1 + p² + q²), u linear in p, q
+    # cos_r = 1/w and cos_i = u/w with w = sqrt(1 + p² + q²), u linear in p, q;
+    # r_* and i_* are the partial derivatives of cos_r and cos_i in p and q
     cos_r = 1.0 / np.sqrt(1.0 + p * p + q * q)
     cos_r3, cos_r5 = cos_r**3, cos_r**5
     r_p, r_q = -p * cos_r3, -q * cos_r3
@@ -227,24 +230,16 @@ def radiance_jet(
 
     lit = cos_i > 0.0
     cos_i_safe = np.where(lit, np.maximum(cos_i, _COS_FLOOR), 1.0)
-    shape = _single_scattering_shape(cos_i_safe, np.broadcast_to(cos_r, cos_i.shape), params=params)
+    shape = _single_scattering_shape(cos_i_safe, cos_r, params=params)
     if model == 2:
-        shape = _transmission_jet(cos_i_safe, fresnel, along="i") * _transmission_jet(
-            np.broadcast_to(cos_r, cos_i.shape), fresnel, along="r"
-        ) * shape
+        shape = _transmission_jet(cos_i_safe, fresnel, along="i") * _transmission_jet(cos_r, fresnel, along="r") * shape
     amplitude = light_amplitude(lights, params=params, model=model)
 
-    def chain_first(f_i, f_r, x_i, x_r):
-        return f_i * x_i + f_r * x_r
-
-    def chain_second(h: _Jet2, i_a, r_a, i_b, r_b, i_ab, r_ab):
-        return h.ii * i_a * i_b + h.ir * (i_a * r_b + i_b * r_a) + h.rr * r_a * r_b + h.i * i_ab + h.r * r_ab
-
-    h_p = chain_first(shape.i, shape.r, i_p, r_p)
-    h_q = chain_first(shape.i, shape.r, i_q, r_q)
-    h_pp = chain_second(shape, i_p, r_p, i_p, r_p, i_pp, r_pp)
-    h_qq = chain_second(shape, i_q, r_q, i_q, r_q, i_qq, r_qq)
-    h_pq = chain_second(shape, i_p, r_p, i_q, r_q, i_pq, r_pq)
+    h_p = shape.i * i_p + shape.r * r_p
+    h_q = shape.i * i_q + shape.r * r_q
+    h_pp = _chain_second(shape, (i_p, r_p), (i_p, r_p), (i_pp, r_pp))
+    h_qq = _chain_second(shape, (i_q, r_q), (i_q, r_q), (i_qq, r_qq))
+    h_pq = _chain_second(shape, (i_p, r_p), (i_q, r_q), (i_pq, r_pq))
     s_amp = s * amplitude
 
     def shadowed(x):
@@ -264,6 +259,12 @@ def radiance_jet(
         d_p_s=shadowed(amplitude * h_p),
         d_q_s=shadowed(amplitude * h_q),
     )
+
+
+def _chain_second(h: _Jet2, first_a, first_b, second_ab) -> np.ndarray:
+    """d²h/da db of h(cos_i, cos_r), given (d cos_i, d cos_r) in a, in b and in a b."""
+    (i_a, r_a), (i_b, r_b), (i_ab, r_ab) = first_a, first_b, second_ab
+    return h.ii * i_a * i_b + h.ir * (i_a * r_b + i_b * r_a) + h.rr * r_a * r_b + h.i * i_ab + h.r * r_ab
 
 
 def _light_components(lights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
