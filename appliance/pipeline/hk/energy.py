@@ -93,6 +93,38 @@ def energy_derivatives(
     return np.sum(residual * residual, axis=1), gradient, hessian
 
 
+def lambertian_energy(
+    normals: np.ndarray,
+    rho: np.ndarray,
+    intensities: np.ndarray,
+    lights: np.ndarray,
+    valid: np.ndarray,
+) -> np.ndarray:
+    """Energy of the Lambertian model ``rho * max(0, n . l)`` over the valid values.
+
+    Parameters
+    ----------
+    normals : ndarray, (N, 3), float
+        Unit normals; any direction, also ``n_z <= 0``, which the HK chart cannot hold.
+    rho : ndarray, (N,), float
+    intensities, lights, valid
+        As for :func:`energy`.
+
+    Returns
+    -------
+    ndarray, (N,), float64
+    """
+    weights, measured = _weights_and_values(intensities, valid)
+    lights = np.asarray(lights, dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
+    if lights.ndim == 2:
+        shading = normals @ lights.T
+    else:
+        shading = np.einsum("nj,nkj->nk", normals, lights)
+    residual = np.asarray(rho, dtype=np.float64)[:, None] * np.maximum(shading, 0.0) - measured
+    return np.sum(weights * residual * residual, axis=1)
+
+
 def _weights_and_values(intensities: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """0/1 weights (valid and finite) and intensities with invalid entries set to 0."""
     intensities = np.asarray(intensities, dtype=np.float64)

@@ -24,7 +24,7 @@ from collections.abc import Callable
 import numpy as np
 
 from appliance.pipeline.hk.chart import gradients_from_normals, normals_from_gradients
-from appliance.pipeline.hk.energy import energy, energy_derivatives
+from appliance.pipeline.hk.energy import energy, energy_derivatives, lambertian_energy
 from appliance.pipeline.hk.model import UNKNOWN_COUNT
 from appliance.pipeline.hk.parameters import Fresnel, Model, SkinParameters, check_options
 
@@ -174,7 +174,7 @@ def fit_hk(
     usable = np.asarray(valid, dtype=bool) & np.isfinite(intensities)
     measured = np.where(usable, intensities, 0.0)
     fallback_normals, fallback_rho = _sanitised_start(start_normals, start_rho)
-    fallback_energy = _lambertian_energy(fallback_normals, fallback_rho, measured, lights, usable)
+    fallback_energy = lambertian_energy(fallback_normals, fallback_rho, measured, lights, usable)
     model_options = {"params": params, "model": model, "fresnel": fresnel}
 
     unknowns, status = _starting_point(start_normals, start_rho, usable, initial_strength, max_tilt_rad)
@@ -286,13 +286,6 @@ def _sanitised_start(normals: np.ndarray, rho: np.ndarray) -> tuple[np.ndarray, 
         np.where(finite_normals, normals, np.array([0.0, 0.0, 1.0])),
         np.where(np.isfinite(rho), rho, 0.0),
     )
-
-
-def _lambertian_energy(normals, rho, measured, lights, usable) -> np.ndarray:
-    """Energy of ``rho * max(0, n . l)``; works for any normal, also one with n_z <= 0."""
-    shading = np.einsum("nj,kj->nk", normals, lights) if lights.ndim == 2 else np.einsum("nj,nkj->nk", normals, lights)
-    residual = np.where(usable, rho[:, None] * np.maximum(shading, 0.0) - measured, 0.0)
-    return np.sum(residual * residual, axis=1)
 
 
 def _projected_newton_direction(

@@ -325,3 +325,38 @@ def _transmission_jet(cos: np.ndarray, fresnel: Fresnel, *, along: str) -> _Jet2
     if along == "i":
         return _Jet2(v=value, i=first, r=zero, ii=second, ir=zero, rr=zero)
     return _Jet2(v=value, i=zero, r=first, ii=zero, ir=zero, rr=second)
+
+
+def equivalent_sigma_q(
+    incident_radiance: np.ndarray,
+    *,
+    params: SkinParameters,
+    fresnel: Fresnel = "report",
+    cos_i: float | np.ndarray = 1.0,
+    cos_r: float | np.ndarray = 1.0,
+) -> np.ndarray:
+    """Model 2's ``sigma_q = L_i sigma_s T12 T21 / (4 pi)`` for given angles.
+
+    In Model 2 sigma_q varies with the light; at normal incidence and exitance (the
+    default) it is one number per pixel, comparable with Model 1's sigma_q.
+
+    Parameters
+    ----------
+    incident_radiance : ndarray, (N,), float
+        Fitted L_i, units of rho.
+    params : SkinParameters
+    fresnel : {"report", "physical"}
+    cos_i, cos_r : float or ndarray broadcastable to (N,)
+        Cosines of incidence and exitance, in (0, 1].
+
+    Returns
+    -------
+    ndarray, (N,), float64
+        sigma_q, units of rho per mm.
+    """
+    check_options(2, fresnel)
+    transmission = (
+        _transmission(np.asarray(cos_i, dtype=np.float64), fresnel)[0]
+        * _transmission(np.asarray(cos_r, dtype=np.float64), fresnel)[0]
+    )
+    return np.asarray(incident_radiance, dtype=np.float64) * params.scattering_per_mm * transmission / (4.0 * np.pi)
