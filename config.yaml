@@ -45,7 +45,9 @@ simulator:
   ridge_amplitude_mm: 0.02
   albedo: 0.55
   albedo_variation: 0.2
-  reflectance: lambertian+specular
+  reflectance: lambertian+specular   # lambertian, lambertian+specular, hk, hk+specular
+  hk_parameter_set: A      # HK skin parameters (reflectance hk): A or B
+  hk_sigma_q: 50.0         # HK single-scattering strength, albedo units per mm
   specular_strength: 0.35
   specular_shininess: 40.0
   cast_shadows: true

@@ -85,7 +85,15 @@ class SceneConfig(Section):
     albedo_variation: float = Field(0.2, ge=0, lt=1, description="Relative amplitude of albedo mottling.")
     background_albedo: float = Field(0.15, ge=0, le=1, description="Albedo of the plane behind the finger.")
     background_depth_mm: float = Field(-25.0, description="Height of the background plane.")
-    reflectance: Literal["lambertian", "lambertian+specular"] = "lambertian+specular"
+    reflectance: Literal["lambertian", "lambertian+specular", "hk", "hk+specular"] = Field(
+        "lambertian+specular",
+        description="Skin model: Lambertian, or Hanrahan-Krueger (Lambertian plus epidermal single "
+        "scattering, the report's Model 1), each optionally with the oily specular lobe.",
+    )
+    hk_parameter_set: Literal["A", "B"] = Field("A", description="HK skin parameter set (DESIGN.md section 3).")
+    hk_sigma_q: float = Field(
+        50.0, ge=0, description="HK single-scattering strength sigma_q, albedo units per mm (reflectance hk)."
+    )
     specular_strength: float = Field(0.35, ge=0, description="Peak specular over diffuse for white skin.")
     specular_shininess: float = Field(40.0, gt=1, description="Blinn-Phong exponent of the skin's oily lobe.")
     cast_shadows: bool = True

@@ -13,6 +13,8 @@ import cv2
 import numpy as np
 
 from appliance.config import SceneConfig
+from appliance.pipeline.hk import PARAMETER_SETS
+from appliance.pipeline.hk import render as render_hk
 from appliance.simulation.finger import FingerSurface, pixel_coordinates_mm
 
 VIEW = np.array([0.0, 0.0, 1.0])
@@ -104,8 +106,9 @@ def cast_shadow(surface: FingerSurface, light: np.ndarray, *, max_steps: int = 9
 def light_transport(surface: FingerSurface, led: Led, scene: SceneConfig) -> np.ndarray:
     """Noiseless radiance ``(H, W)`` float32 under one LED at full level.
 
-    Lambertian diffuse term (blurred by subsurface scattering), a Blinn-Phong specular
-    lobe of the skin's oil film, attached and cast shadows. Radiance is in units where a
+    Lambertian diffuse term, plus with ``reflectance`` hk the HK model's epidermal single
+    scattering (both blurred by subsurface scattering), a Blinn-Phong specular lobe of the
+    skin's oil film, attached and cast shadows. Radiance is in units where a
     white Lambertian surface facing a distant LED of intensity 1 gives 1.
     """
     points = surface_points_mm(surface)
@@ -115,11 +118,13 @@ def light_transport(surface: FingerSurface, led: Led, scene: SceneConfig) -> np.
     if scene.cast_shadows:
         lit &= ~cast_shadow(surface, light)
     diffuse = surface.albedo * np.clip(cos_incidence, 0.0, None) * irradiance * lit
+    if scene.reflectance.startswith("hk"):
+        diffuse = diffuse + epidermal_single_scattering(surface, light, scene) * irradiance * lit
     if scene.subsurface_blur_mm > 0:
         sigma_px = scene.subsurface_blur_mm / surface.pixel_pitch_mm
         diffuse = cv2.GaussianBlur(diffuse.astype(np.float32), (0, 0), sigma_px).astype(float)
     radiance = diffuse
-    if scene.reflectance == "lambertian+specular" and scene.specular_strength > 0:
+    if scene.reflectance.endswith("+specular") and scene.specular_strength > 0:
         half = light + VIEW
         half /= np.linalg.norm(half, axis=-1, keepdims=True)
         cos_half = np.clip(np.einsum("hwc,hwc->hw", surface.normals, half), 0.0, None)
@@ -127,6 +132,27 @@ def light_transport(surface: FingerSurface, led: Led, scene: SceneConfig) -> np.
         # The background is matte; only skin carries the oil film.
         radiance = radiance + specular * surface.mask
     return radiance.astype(np.float32)
+
+
+def epidermal_single_scattering(surface: FingerSurface, light: np.ndarray, scene: SceneConfig) -> np.ndarray:
+    """The single-scattering term of HK Model 1 on the skin, ``(H, W)`` float64.
+
+    ``sigma_q / sigma_t * HG(cos psi) * cos_i / (cos_i + cos_r) * (1 - exp(...))`` with the
+    configured parameter set and sigma_q, per unit irradiance; 0 in attached shadow and
+    on the background, which is matte paper, not skin. ``light`` is ``(H, W, 3)``.
+    """
+    skin = surface.mask
+    count = int(skin.sum())
+    scattered = np.zeros(surface.shape)
+    scattered[skin] = render_hk(
+        surface.normals[skin],
+        np.zeros(count),  # the Lambertian part is the caller's
+        np.full(count, scene.hk_sigma_q),
+        light[skin][:, None, :],
+        params=PARAMETER_SETS[scene.hk_parameter_set],
+        model=1,
+    )[:, 0]
+    return scattered
 
 
 def ambient_radiance(surface: FingerSurface, scene: SceneConfig) -> np.ndarray:
