@@ -61,7 +61,8 @@ def main() -> None:
     intensities += args.noise * rng.standard_normal(intensities.shape)
     valid = intensities > 0
 
-    lambertian_s = median_seconds(lambda: lambertian_solve(intensities, lights), args.repeats)
+    # the Lambertian solve takes milliseconds: more repeats so that load on a shared machine averages out
+    lambertian_s = median_seconds(lambda: lambertian_solve(intensities, lights), 10 * args.repeats)
     start_normals, start_rho = lambertian_solve(intensities, lights)
     fits = []
 
@@ -72,7 +73,7 @@ def main() -> None:
     fit = fits[-1]
     per_pixel_us = {name: 1e6 * seconds / args.pixels for name, seconds in (("lambertian", lambertian_s), ("hk", hk_s))}
     print(f"{args.pixels} pixels, {args.lights} lights, model {args.model}, set {args.parameter_set}, "
-          f"noise {args.noise}, median of {args.repeats}")
+          f"noise {args.noise}, median of {args.repeats} (Lambertian {10 * args.repeats})")
     print(f"lambertian least squares: {lambertian_s:8.3f} s  {per_pixel_us['lambertian']:8.3f} us/pixel")
     print(f"hk newton fit:            {hk_s:8.3f} s  {per_pixel_us['hk']:8.3f} us/pixel  "
           f"({hk_s / lambertian_s:.0f}x)")
