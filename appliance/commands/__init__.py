@@ -10,4 +10,5 @@ COMMAND_MODULES = (
     "reconstruct",
     "emulate_leds",
     "leds",
+    "compare_models",
 )
