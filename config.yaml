@@ -33,6 +33,27 @@ camera:
   height: 480
   bit_depth: 10
   frame_rate_hz: 0         # 0: render on demand
+# A real camera (`appliance cameras` lists the devices and their stable by-id names):
+#   backend: v4l2
+#   device: /dev/v4l/by-id/usb-Vendor_Camera_SERIAL-video-index0
+#   width: 1280
+#   height: 800
+#   fourcc: Y16              # GREY, Y16 or YUYV (its Y channel); MJPEG is refused
+#   bit_depth: 12            # significant bits: 8 for GREY/YUYV, 10/12/16 for Y16
+#   frame_rate_hz: 60
+#   exposure_us: 4000        # manual exposure, set in 100 us steps
+#   gain: 16                 # fixed, raw driver units; null only if the sensor has no gain
+#   white_balance_k: null    # kelvin, colour sensors only
+#   buffer_count: 2          # few buffers, few stale frames
+#   stale_frame_count: 3     # dropped when the driver gives no timestamps (>= buffer_count + 1)
+#   select_timeout_s: 1      # OpenCV's wait for a stalled camera, whole seconds
+#   timestamp_latency_us: 0  # end of exposure to buffer timestamp (0 for start-of-frame stamps)
+# Replaying a recording (numbered images, or a lossless FFV1 video):
+#   backend: image_sequence
+#   source: recording/frame%03d.png
+#   width: 1280
+#   height: 800
+#   bit_depth: 12
 
 # The simulated finger: as hard as real skin (speculars, cast shadows, noise, clipping).
 simulator:

@@ -109,8 +109,97 @@ class SimulatedCameraConfig(Section):
     frame_rate_hz: float = Field(0.0, ge=0, description="Simulated frame rate; 0 renders on demand.")
 
 
+# Pixel formats a measurement may use: uncompressed mono, or YUYV whose Y channel is kept.
+MEASUREMENT_FOURCCS = ("GREY", "Y16", "YUYV")
+# Bit depths each format can carry (Y16 is a 16-bit container for 10, 12 or 16-bit sensors).
+FOURCC_BIT_DEPTHS = {"GREY": (8,), "YUYV": (8,), "Y16": (10, 12, 16)}
+# OpenCV's V4L2 backend accepts 1 to 10 buffers.
+V4L2_MAX_BUFFERS = 10
+
+
+class V4l2CameraConfig(Section):
+    """A UVC or MIPI camera through OpenCV's V4L2 backend, every control fixed."""
+
+    backend: Literal["v4l2"]
+    device: str = Field(
+        description="Device node, preferably a stable /dev/v4l/by-id/... link; a bare number is /dev/videoN."
+    )
+    width: int = Field(ge=16, le=8192, description="Frame width, pixels.")
+    height: int = Field(ge=16, le=8192, description="Frame height, pixels.")
+    fourcc: Literal["GREY", "Y16", "YUYV"] = Field(
+        "GREY", description="Pixel format; MJPEG is lossy and refused for measurements."
+    )
+    bit_depth: Literal[8, 10, 12, 16] = Field(
+        8, description="Significant bits per pixel: 8 for GREY and YUYV; 10, 12 or 16 for Y16."
+    )
+    frame_rate_hz: float = Field(30.0, gt=0, le=1000, description="Sensor frame rate, frames per second.")
+    exposure_us: float = Field(ge=100, le=10_000_000, description="Manual exposure time, µs (set in 100 µs units).")
+    gain: float | None = Field(
+        description="Fixed sensor gain in the driver's raw units; null only for a sensor without a gain control."
+    )
+    white_balance_k: float | None = Field(
+        None, ge=1000, le=15000, description="Fixed white balance, kelvin; leave null for a mono sensor."
+    )
+    buffer_count: int = Field(
+        2, ge=1, le=V4L2_MAX_BUFFERS, description="Driver buffers; few, so that few stale frames queue up."
+    )
+    stale_frame_count: int = Field(
+        3, ge=0, description="Frames dropped after the not-before instant when the driver gives no timestamps."
+    )
+    select_timeout_s: int = Field(
+        1, ge=1, le=10, description="OpenCV's wait for one V4L2 frame (whole seconds, read once per process)."
+    )
+    timestamp_latency_us: float = Field(
+        0.0, ge=0, description="Time from the end of exposure to the driver's buffer timestamp (0 for start-of-frame stamps)."
+    )
+
+    @field_validator("fourcc", mode="before")
+    @classmethod
+    def _refuse_compressed(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            value = value.strip().upper()
+            if value in ("MJPG", "MJPEG", "JPEG", "H264", "HEVC"):
+                raise ValueError(
+                    f"{value} is lossy compression and cannot be used for measurements; "
+                    f"choose one of {', '.join(MEASUREMENT_FOURCCS)}"
+                )
+        return value
+
+    @model_validator(mode="after")
+    def _check_consistency(self) -> "V4l2CameraConfig":
+        allowed_depths = FOURCC_BIT_DEPTHS[self.fourcc]
+        if self.bit_depth not in allowed_depths:
+            raise ValueError(
+                f"bit_depth {self.bit_depth} does not fit fourcc {self.fourcc} (allowed: {allowed_depths})"
+            )
+        # Without timestamps, every queued buffer and the frame being exposed may predate the LED.
+        if self.stale_frame_count < self.buffer_count + 1:
+            raise ValueError(
+                f"stale_frame_count {self.stale_frame_count} must be at least buffer_count + 1 = "
+                f"{self.buffer_count + 1}: without timestamps that many frames may predate the LED switch"
+            )
+        return self
+
+
+class ImageSequenceCameraConfig(Section):
+    """Replays recorded frames: a numbered image pattern or a losslessly encoded video file."""
+
+    backend: Literal["image_sequence"]
+    source: str = Field(
+        description="Image pattern such as recording/frame%03d.png (CAP_IMAGES), or a video file (e.g. FFV1 .mkv)."
+    )
+    width: int = Field(ge=1, le=8192, description="Frame width, pixels.")
+    height: int = Field(ge=1, le=8192, description="Frame height, pixels.")
+    bit_depth: Literal[8, 10, 12, 16] = Field(8, description="Significant bits per pixel of the recording.")
+    stale_frame_count: int = Field(
+        0, ge=0, description="Recorded frames skipped before each delivered one (0 replays every frame in order)."
+    )
+
+
 LedsConfig = Annotated[Union[SimulatedLedsConfig], Field(discriminator="backend")]
-CameraConfig = Annotated[Union[SimulatedCameraConfig], Field(discriminator="backend")]
+CameraConfig = Annotated[
+    Union[SimulatedCameraConfig, V4l2CameraConfig, ImageSequenceCameraConfig], Field(discriminator="backend")
+]
 
 
 class CaptureConfig(Section):

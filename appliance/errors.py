@@ -67,6 +67,13 @@ class CameraTimeout(HardwareError):
     title = "Camera delivered no frame in time"
 
 
+class CameraFrameInvalid(HardwareError):
+    """A frame arrived but is not what the camera was configured to deliver."""
+
+    problem_type = "camera_frame_invalid"
+    title = "Camera delivered an invalid frame"
+
+
 class CaptureRejected(ApplianceError):
     """The frames were taken but are unusable (no finger, motion, dark, ...)."""
 

@@ -43,8 +43,24 @@ def _simulated_camera(config: AppConfig, context: RigContext) -> Camera:
     return SimulatedCamera(context.simulated_world, frame_rate_hz=config.camera.frame_rate_hz)
 
 
+def _v4l2_camera(config: AppConfig, context: RigContext) -> Camera:
+    from appliance.hardware.v4l2_camera import build_v4l2_camera
+
+    return build_v4l2_camera(config.camera)
+
+
+def _image_sequence_camera(config: AppConfig, context: RigContext) -> Camera:
+    from appliance.hardware.image_sequence_camera import build_image_sequence_camera
+
+    return build_image_sequence_camera(config.camera)
+
+
 LED_BACKENDS: dict[str, LedFactory] = {"simulated": _simulated_leds}
-CAMERA_BACKENDS: dict[str, CameraFactory] = {"simulated": _simulated_camera}
+CAMERA_BACKENDS: dict[str, CameraFactory] = {
+    "simulated": _simulated_camera,
+    "v4l2": _v4l2_camera,
+    "image_sequence": _image_sequence_camera,
+}
 
 
 def build_rig(config: AppConfig) -> tuple[LedController, Camera]:
