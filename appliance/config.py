@@ -150,7 +150,7 @@ class V4l2CameraConfig(Section):
         1, ge=1, le=10, description="OpenCV's wait for one V4L2 frame (whole seconds, read once per process)."
     )
     timestamp_latency_us: float = Field(
-        0.0, ge=0, description="Time from the end of exposure to the driver's buffer timestamp (0 for start-of-frame stamps)."
+        0.0, ge=0, description="End of exposure to the driver's buffer timestamp, µs (0 for start-of-frame stamps)."
     )
 
     @field_validator("fourcc", mode="before")
@@ -202,6 +202,44 @@ CameraConfig = Annotated[
 ]
 
 
+class CaptureChecksConfig(Section):
+    """Limits of the checks that reject a capture as unusable, each with its own reason."""
+
+    finger_min_contrast: float = Field(
+        2.0, gt=1, description="The finger must return this many times more LED light than the background."
+    )
+    finger_min_area_fraction: float = Field(
+        0.08, gt=0, lt=1, description="Smallest finger area, fraction of the image."
+    )
+    finger_max_offset_fraction: float = Field(
+        0.5, gt=0, le=1, description="Largest offset of the finger's centroid from the centre, fraction of half-size."
+    )
+    finger_max_saturated_fraction: float = Field(
+        0.05, ge=0, lt=1, description="Largest fraction of finger pixels at saturation in any one LED frame."
+    )
+    finger_min_signal_fraction: float = Field(
+        0.05, gt=0, lt=1, description="Smallest median LED light on the finger, fraction of full scale."
+    )
+    led_direction_tolerance_deg: float = Field(
+        25.0, gt=0, le=180,
+        description="Largest angle between a frame's brightness shift and its LED's azimuth; keep it below half "
+        "the LED spacing so that a frame one LED out of step is caught.",
+    )
+    led_min_shift_px: float = Field(
+        0.5, ge=0, description="Brightness shifts smaller than this say nothing about the LED's side, pixels."
+    )
+    room_light_max_change: float = Field(
+        0.2, gt=0, description="Largest relative change of the mean ambient level from before to after the LED frames."
+    )
+    room_light_floor_fraction: float = Field(
+        0.003, ge=0, description="Ambient level changes below this fraction of full scale are ignored."
+    )
+    motion_max_fraction: float = Field(
+        0.005, gt=0, lt=1, description="Largest fraction of the image that may differ between the two ambient frames."
+    )
+    motion_noise_sigmas: float = Field(6.0, gt=0, description="A pixel differs if by this many noise sigmas.")
+
+
 class CaptureConfig(Section):
     settle_ms: float = Field(2.0, ge=0, description="Wait after the LED's acknowledgement before exposing.")
     grab_timeout_s: float = Field(2.0, gt=0, description="Longest wait for one frame.")
@@ -209,6 +247,7 @@ class CaptureConfig(Section):
     lit_min_gain: float = Field(
         1.5, gt=1, description="A lit frame's finger region must be this many times brighter than ambient."
     )
+    checks: CaptureChecksConfig = CaptureChecksConfig()
 
 
 class PipelineConfig(Section):

@@ -92,6 +92,43 @@ class FrameNotLit(CaptureRejected):
     title = "A frame was not lit by its LED"
 
 
+class FrameFromWrongLed(CaptureRejected):
+    """A frame is lit, but from another side of the ring than its LED (camera and LEDs out of step)."""
+
+    problem_type = "frame_from_wrong_led"
+    title = "A frame was lit by another LED than its own"
+
+
+class FingerTooSmall(CaptureRejected):
+    problem_type = "finger_too_small"
+    title = "The finger covers too little of the image"
+
+
+class FingerOffCentre(CaptureRejected):
+    problem_type = "finger_off_centre"
+    title = "The finger is too far from the centre of the image"
+
+
+class FingerSaturated(CaptureRejected):
+    problem_type = "finger_saturated"
+    title = "Too much of the finger is overexposed"
+
+
+class FingerTooDark(CaptureRejected):
+    problem_type = "finger_too_dark"
+    title = "The finger is too dark to measure"
+
+
+class FingerMoved(CaptureRejected):
+    problem_type = "finger_moved"
+    title = "The finger moved during the capture"
+
+
+class RoomLightChanged(CaptureRejected):
+    problem_type = "room_light_changed"
+    title = "The room light changed during the capture"
+
+
 class StorageFull(ApplianceError):
     problem_type = "storage_full"
     title = "Storage full"
