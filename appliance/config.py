@@ -214,6 +214,9 @@ class CaptureChecksConfig(Section):
     finger_max_offset_fraction: float = Field(
         0.5, gt=0, le=1, description="Largest offset of the finger's centroid from the centre, fraction of half-size."
     )
+    saturation_level_fraction: float = Field(
+        0.98, gt=0, le=1, description="A pixel at or above this fraction of full scale is saturated."
+    )
     finger_max_saturated_fraction: float = Field(
         0.05, ge=0, lt=1, description="Largest fraction of finger pixels at saturation in any one LED frame."
     )

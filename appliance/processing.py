@@ -45,9 +45,14 @@ def capture_data(captured: CapturedFrames, config: AppConfig) -> CaptureData:
         bit_depth=captured.bit_depth,
         led_numbers=captured.leds,
         ambient=captured.ambient,
+        ambient_after=captured.ambient_after,
         pixel_pitch_mm=config.rig.pixel_pitch_mm,
         truth={k: truth[k] for k in ("normals", "depth", "mask")} if truth else None,
-        metadata={"timings_s": captured.timings_s},
+        metadata={
+            "timings_s": captured.timings_s,
+            "frame_timestamps": captured.frame_timestamps(),
+            "acceptance": captured.acceptance,
+        },
     )
 
 

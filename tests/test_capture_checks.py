@@ -81,7 +81,7 @@ def good():
 
 def test_a_good_capture_passes_every_check(good):
     ambient, frames, truth = good
-    region = check_finger(ambient, frames, bit_depth=BIT_DEPTH, saturation_fraction=0.98, checks=CHECKS)
+    region = check_finger(ambient, frames, bit_depth=BIT_DEPTH, checks=CHECKS)
     assert (region.mask & truth).sum() / (region.mask | truth).sum() > 0.9
     results = check_lit_by_expected_led(
         ambient, frames, region.mask, leds=range(1, LED_COUNT + 1), led_positions_mm=ring_positions_mm(), checks=CHECKS
@@ -101,31 +101,31 @@ def test_every_rejection_is_a_capture_rejected_with_its_own_problem_type():
 def test_no_finger():
     ambient, frames, _ = render(semi_axes_px=(0.1, 0.1))
     with pytest.raises(FingerNotDetected, match="no finger"):
-        check_finger(ambient, frames, bit_depth=BIT_DEPTH, saturation_fraction=0.98, checks=CHECKS)
+        check_finger(ambient, frames, bit_depth=BIT_DEPTH, checks=CHECKS)
 
 
 def test_finger_too_small():
     ambient, frames, _ = render(semi_axes_px=(12.0, 8.0))
     with pytest.raises(FingerTooSmall, match="covers"):
-        check_finger(ambient, frames, bit_depth=BIT_DEPTH, saturation_fraction=0.98, checks=CHECKS)
+        check_finger(ambient, frames, bit_depth=BIT_DEPTH, checks=CHECKS)
 
 
 def test_finger_off_centre():
     ambient, frames, _ = render(centre_rc=(HEIGHT / 2, WIDTH * 0.82), semi_axes_px=(40.0, 20.0))
     with pytest.raises(FingerOffCentre, match="centre it"):
-        check_finger(ambient, frames, bit_depth=BIT_DEPTH, saturation_fraction=0.98, checks=CHECKS)
+        check_finger(ambient, frames, bit_depth=BIT_DEPTH, checks=CHECKS)
 
 
 def test_finger_saturated():
     ambient, frames, _ = render(gain=2.5)
     with pytest.raises(FingerSaturated, match="saturated in LED frame"):
-        check_finger(ambient, frames, bit_depth=BIT_DEPTH, saturation_fraction=0.98, checks=CHECKS)
+        check_finger(ambient, frames, bit_depth=BIT_DEPTH, checks=CHECKS)
 
 
 def test_finger_too_dark():
     ambient, frames, _ = render(gain=0.08, ambient_level=0.0)
     with pytest.raises(FingerTooDark, match="lengthen the exposure"):
-        check_finger(ambient, frames, bit_depth=BIT_DEPTH, saturation_fraction=0.98, checks=CHECKS)
+        check_finger(ambient, frames, bit_depth=BIT_DEPTH, checks=CHECKS)
 
 
 @pytest.mark.parametrize("lag", [1, -1, 3], ids=["one-late", "one-early", "three-off"])

@@ -11,6 +11,10 @@ from appliance.errors import Cancelled, CameraTimeout, FrameNotLit
 from appliance.hardware.registry import build_rig
 
 
+def ring(config):
+    return config.rig.leds.positions_mm()
+
+
 class FailingCamera:
     """Wraps a camera and fails its n-th grab."""
 
@@ -43,10 +47,13 @@ class DarkLeds:
 def test_frames_timings_and_leds_off(small_config):
     leds, camera = build_rig(small_config)
     with leds, camera:
-        captured = run_capture(leds, camera, led_numbers=[1, 2, 3, 4, 5, 6, 7], settings=small_config.capture)
+        captured = run_capture(
+            leds, camera, led_numbers=[1, 2, 3, 4, 5, 6, 7], led_positions_mm=ring(small_config),
+            settings=small_config.capture,
+        )
     assert captured.frames.shape == (7, 240, 320) and captured.frames.dtype == np.uint16
     assert captured.ambient.shape == (240, 320)
-    assert [r.led for r in captured.records] == [1, 2, 3, 4, 5, 6, 7]
+    assert [r.led for r in captured.led_records] == [1, 2, 3, 4, 5, 6, 7]
     # Each frame's exposure began after its LED was acknowledged plus the settle time.
     for record in captured.records:
         assert record.exposure_start_s >= record.ack_s + small_config.capture.settle_ms / 1000
@@ -60,14 +67,20 @@ def test_camera_fault_leaves_leds_off(small_config, fail_at):
     failing = FailingCamera(camera, fail_at, CameraTimeout("no frame"))
     with leds:
         with pytest.raises(CameraTimeout):
-            run_capture(leds, failing, led_numbers=[1, 2, 3, 4], settings=small_config.capture)
+            run_capture(
+                leds, failing, led_numbers=[1, 2, 3, 4], led_positions_mm=ring(small_config),
+                settings=small_config.capture,
+            )
     assert not leds.world.levels.any()
 
 
 def test_unlit_frame_is_rejected_and_leds_off(small_config):
     leds, camera = build_rig(small_config)
     with pytest.raises(FrameNotLit, match="LED 1"):
-        run_capture(DarkLeds(leds), camera, led_numbers=[1, 2, 3], settings=small_config.capture)
+        run_capture(
+            DarkLeds(leds), camera, led_numbers=[1, 2, 3], led_positions_mm=ring(small_config),
+            settings=small_config.capture,
+        )
     assert not leds.world.levels.any()
 
 
@@ -76,7 +89,10 @@ def test_cancel_between_frames(small_config):
     cancel = threading.Event()
     cancel.set()
     with pytest.raises(Cancelled):
-        run_capture(leds, camera, led_numbers=[1, 2, 3], settings=small_config.capture, cancel=cancel)
+        run_capture(
+            leds, camera, led_numbers=[1, 2, 3], led_positions_mm=ring(small_config),
+            settings=small_config.capture, cancel=cancel,
+        )
     assert not leds.world.levels.any()
 
 
@@ -84,6 +100,6 @@ def test_settle_time_with_frame_clock(small_config):
     config = small_config.model_copy(update={"camera": small_config.camera.model_copy(update={"frame_rate_hz": 200.0})})
     leds, camera = build_rig(config)
     settings = CaptureConfig(settle_ms=3.0)
-    captured = run_capture(leds, camera, led_numbers=[1, 2, 3], settings=settings)
+    captured = run_capture(leds, camera, led_numbers=[1, 2, 3], led_positions_mm=ring(config), settings=settings)
     for record in captured.records:
         assert record.exposure_start_s >= record.ack_s + 0.003

@@ -108,7 +108,7 @@ def find_finger(
 
 
 def check_finger(
-    ambient: np.ndarray, frames: np.ndarray, *, bit_depth: int, saturation_fraction: float, checks: CaptureChecksConfig
+    ambient: np.ndarray, frames: np.ndarray, *, bit_depth: int, checks: CaptureChecksConfig
 ) -> FingerRegion:
     """The finger region, or the named reason the capture cannot be used.
 
@@ -117,7 +117,7 @@ def check_finger(
     what the person at the kiosk should fix first.
     """
     region = find_finger(ambient, frames, bit_depth=bit_depth, checks=checks)
-    saturation_level = saturation_fraction * (2**bit_depth - 1)
+    saturation_level = checks.saturation_level_fraction * (2**bit_depth - 1)
     saturated = [(frames[k][region.mask] >= saturation_level).mean() for k in range(len(frames))]
     worst = int(np.argmax(saturated))
     if saturated[worst] > checks.finger_max_saturated_fraction:

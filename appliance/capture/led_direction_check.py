@@ -4,8 +4,10 @@ A frame that is lit but by the wrong LED (camera and controller out of step, so 
 shows LED k-1) passes a brightness check and silently corrupts the normals. Light from
 one side brightens the finger on that side: the brightness centroid over the finger
 moves, relative to the centroid of the mean of all LED frames, toward the LED's azimuth.
-The check compares that shift's direction with the LED's azimuth in the camera frame
-(x along columns, y against rows).
+With a subset of the ring the mean itself leans toward the subset, so the shift points
+along the LED's azimuth vector minus the mean of the subset's azimuth vectors (for the
+whole ring that mean is zero). Directions are in the camera frame: x along columns,
+y against rows.
 """
 
 from __future__ import annotations
@@ -22,7 +24,11 @@ from appliance.errors import FrameFromWrongLed
 
 @dataclasses.dataclass(frozen=True)
 class LedDirectionResult:
-    """How one frame's brightness shift compares with its LED's azimuth."""
+    """How one frame's brightness shift compares with the direction its LED should move it.
+
+    ``led_azimuth_deg`` is that expected direction: the LED's azimuth for the whole ring,
+    its azimuth relative to the other used LEDs for a subset.
+    """
 
     led: int
     shift_px: tuple[float, float]
@@ -42,6 +48,11 @@ def _angle_between_deg(a_deg: float, b_deg: float) -> float:
     return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
 
 
+# An LED whose azimuth vector is this close to the mean of the used LEDs' (unit vectors)
+# sits in the middle of them: its side is not distinct enough to judge.
+MIN_EXPECTED_OFFSET = 0.5
+
+
 def led_direction_errors(
     ambient: np.ndarray,
     frames: np.ndarray,
@@ -50,21 +61,26 @@ def led_direction_errors(
     leds: Sequence[int],
     led_positions_mm: Sequence[Sequence[float]],
 ) -> list[LedDirectionResult]:
-    """Brightness shift of every frame against its LED's azimuth.
+    """Brightness shift of every frame against the direction its LED should move it.
 
     ``leds`` are the 1-based LED numbers of ``frames`` in order; ``led_positions_mm`` has
-    every LED of the ring, LED 1 first.
+    every LED of the ring, LED 1 first. LEDs in the middle of the used ones (see
+    ``MIN_EXPECTED_OFFSET``) are left out.
     """
     rows, cols = np.nonzero(mask)
     # Camera frame: x to the right along columns, y up against rows.
     x, y = cols.astype(np.float64), -rows.astype(np.float64)
     lit = np.clip(frames[:, rows, cols].astype(np.float64) - ambient[rows, cols].astype(np.float64), 0, None)
     mean_centroid = _centroid_xy(lit.mean(axis=0), x, y)
+    azimuths = np.array([led_positions_mm[led - 1][:2] for led in leds], dtype=np.float64)
+    azimuths /= np.linalg.norm(azimuths, axis=1, keepdims=True)
+    expected = azimuths - azimuths.mean(axis=0)
     results = []
     for index, led in enumerate(leds):
+        if np.linalg.norm(expected[index]) < MIN_EXPECTED_OFFSET:
+            continue
         shift = _centroid_xy(lit[index], x, y) - mean_centroid
-        position = led_positions_mm[led - 1]
-        led_azimuth_deg = math.degrees(math.atan2(position[1], position[0]))
+        led_azimuth_deg = math.degrees(math.atan2(expected[index][1], expected[index][0]))
         shift_azimuth_deg = math.degrees(math.atan2(shift[1], shift[0]))
         results.append(
             LedDirectionResult(

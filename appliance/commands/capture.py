@@ -29,9 +29,15 @@ def run(args: argparse.Namespace, config_loader) -> int:
     leds, camera = build_rig(config)
     led_numbers = args.leds or list(range(1, leds.led_count + 1))
     with leds, camera:
-        captured = run_capture(leds, camera, led_numbers=led_numbers, settings=config.capture)
+        captured = run_capture(
+            leds,
+            camera,
+            led_numbers=led_numbers,
+            led_positions_mm=config.rig.leds.positions_mm(),
+            settings=config.capture,
+        )
     data = capture_data(captured, config)
     with atomic_folder(args.out) as folder:
-        write_capture_folder(folder, data, extra={"timings_s": captured.timings_s})
+        write_capture_folder(folder, data, extra=data.metadata)
     print(f"captured {len(led_numbers)} LED frames into {args.out} in {captured.timings_s['total']:.2f} s")
     return 0

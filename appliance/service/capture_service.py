@@ -159,7 +159,12 @@ class CaptureService:
         started = time.perf_counter()
         try:
             captured = run_capture(
-                self.leds, self.camera, led_numbers=led_numbers, settings=self.config.capture, cancel=job.cancel_event
+                self.leds,
+                self.camera,
+                led_numbers=led_numbers,
+                led_positions_mm=self.config.rig.leds.positions_mm(),
+                settings=self.config.capture,
+                cancel=job.cancel_event,
             )
             job.timings_s["capture"] = captured.timings_s["total"]
             self.last_capture_timings_s = captured.timings_s
@@ -174,7 +179,7 @@ class CaptureService:
 
             def write(folder):
                 (folder / "capture").mkdir()
-                extra = {"label": job.request.label, "created": job.created, "timings_s": captured.timings_s}
+                extra = {**data.metadata, "label": job.request.label, "created": job.created}
                 write_capture_folder(folder / "capture", data, extra=extra)
                 (folder / "results").mkdir()
                 write_result_folder(folder / "results", data, result, settings)
