@@ -172,6 +172,8 @@ class V4l2CameraConfig(Section):
             raise ValueError(
                 f"bit_depth {self.bit_depth} does not fit fourcc {self.fourcc} (allowed: {allowed_depths})"
             )
+        if self.fourcc == "YUYV" and self.width % 2:
+            raise ValueError(f"YUYV packs pixels in pairs: width {self.width} must be even")
         # Without timestamps, every queued buffer and the frame being exposed may predate the LED.
         if self.stale_frame_count < self.buffer_count + 1:
             raise ValueError(

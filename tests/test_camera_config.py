@@ -70,3 +70,8 @@ def test_packaged_default_still_loads(monkeypatch, tmp_path):
     monkeypatch.delenv("APPLIANCE_CONFIG", raising=False)
     config, _ = load_config()
     assert config.camera.backend == "simulated"
+
+
+def test_yuyv_needs_an_even_width():
+    with pytest.raises(ValidationError, match="width 1281 must be even"):
+        V4l2CameraConfig(**{**MINIMAL_V4L2, "width": 1281}, fourcc="YUYV")
