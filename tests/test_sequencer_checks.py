@@ -5,11 +5,12 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import cv2
 import numpy as np
 import pytest
 
 from appliance.capture.sequencer import run_capture
-from appliance.config import AppConfig
+from appliance.config import AppConfig, ImageSequenceCameraConfig
 from appliance.errors import FingerMoved, FingerSaturated, FrameFromWrongLed, FrameNotLit, RoomLightChanged
 from appliance.hardware.registry import build_rig
 from appliance.processing import capture_data
@@ -131,3 +132,21 @@ def test_overexposed_finger_is_rejected(small_config):
     leds, camera = build_rig(config)
     with pytest.raises(FingerSaturated, match="shorten the exposure"):
         sequence(config, leds, camera)
+
+
+def test_a_recorded_capture_replays_through_the_sequencer(small_config, tmp_path):
+    leds, camera = build_rig(small_config)
+    recorded = sequence(small_config, leds, camera)
+    images = [recorded.ambient, *recorded.frames, recorded.ambient_after]
+    for index, image in enumerate(images):
+        assert cv2.imwrite(str(tmp_path / f"frame{index:03d}.png"), image)
+    replay = small_config.model_copy(update={"camera": ImageSequenceCameraConfig(
+        backend="image_sequence", source=str(tmp_path / "frame%03d.png"),
+        width=small_config.camera.width, height=small_config.camera.height, bit_depth=small_config.camera.bit_depth,
+    )})
+    leds, camera = build_rig(replay)
+    with leds, camera:
+        replayed = sequence(replay, leds, camera)
+    np.testing.assert_array_equal(replayed.frames, recorded.frames)
+    np.testing.assert_array_equal(replayed.ambient_after, recorded.ambient_after)
+    assert all(record.exposure_start_s is None for record in replayed.records)  # recordings carry no timestamps
