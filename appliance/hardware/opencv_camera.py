@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import cv2
+import numpy as np
 
 from appliance.errors import CameraTimeout, CameraUnavailable
 from appliance.hardware.capture_controls import CaptureLike, Control, apply_controls
@@ -141,6 +142,7 @@ class OpenCvCamera(Camera):
             self._release()
         capture = self._open_capture()
         if not capture.isOpened():
+            capture.release()
             raise CameraUnavailable(f"camera {self.name} could not be opened")
         try:
             self._readback = apply_controls(capture, self._controls, device=self.name)
@@ -253,7 +255,7 @@ class OpenCvCamera(Camera):
             self._previous_pos_msec = raw.pos_msec
         return start_s
 
-    def _frame(self, pixels, exposure_start_s: float | None) -> Frame:
+    def _frame(self, pixels: np.ndarray, exposure_start_s: float | None) -> Frame:
         return Frame(
             pixels=pixels,
             bit_depth=self._layout.bit_depth,
