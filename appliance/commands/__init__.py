@@ -11,4 +11,5 @@ COMMAND_MODULES = (
     "emulate_leds",
     "leds",
     "compare_models",
+    "cameras",
 )
