@@ -65,6 +65,7 @@ camera:
   height: 480
   bit_depth: 10
   frame_rate_hz: 0         # 0: render on demand
+  exposure_us: 4000
 # A real camera (`appliance cameras` lists the devices and their stable by-id names):
 #   backend: v4l2
 #   device: /dev/v4l/by-id/usb-Vendor_Camera_SERIAL-video-index0

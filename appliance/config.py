@@ -115,6 +115,7 @@ class SimulatedCameraConfig(Section):
     height: int = Field(480, ge=64, le=8192)
     bit_depth: Literal[8, 10, 12, 16] = 10
     frame_rate_hz: float = Field(0.0, ge=0, description="Simulated frame rate; 0 renders on demand.")
+    exposure_us: float = Field(4000.0, gt=0, description="Exposure time, µs, ending at each frame's readout.")
 
 
 class LedLinkTimingConfig(Section):

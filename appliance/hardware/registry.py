@@ -26,6 +26,11 @@ class RigContext:
 
         return SimulatedWorld.from_config(self.config)
 
+    def undriven_world(self):
+        """The simulated world if a camera renders it but no simulated controller drives it."""
+        world = self.__dict__.get("simulated_world")
+        return world if world is not None and not world.driven else None
+
 
 LedFactory = Callable[[AppConfig, RigContext], LedController]
 CameraFactory = Callable[[AppConfig, RigContext], Camera]
@@ -40,7 +45,9 @@ def _simulated_leds(config: AppConfig, context: RigContext) -> LedController:
 def _simulated_camera(config: AppConfig, context: RigContext) -> Camera:
     from appliance.hardware.simulated import SimulatedCamera
 
-    return SimulatedCamera(context.simulated_world, frame_rate_hz=config.camera.frame_rate_hz)
+    return SimulatedCamera(
+        context.simulated_world, frame_rate_hz=config.camera.frame_rate_hz, exposure_us=config.camera.exposure_us
+    )
 
 
 def _link_settings(leds):
@@ -92,4 +99,10 @@ def build_rig(config: AppConfig) -> tuple[LedController, Camera]:
     context = RigContext(config)
     leds = LED_BACKENDS[config.leds.backend](config, context)
     camera = CAMERA_BACKENDS[config.camera.backend](config, context)
+    world = context.undriven_world()
+    if world is not None:
+        # A real controller with a simulated camera: the camera renders what it lights.
+        from appliance.hardware.mirror import MirroringLedController
+
+        leds = MirroringLedController(leds, world.apply_change)
     return leds, camera

@@ -51,6 +51,7 @@ class SimulatedWorld:
         self.leds = leds
         self.scene = scene
         self.levels = np.zeros(len(leds))
+        self.driven = False  # set by the simulated controller that switches these LEDs
         self._lock = threading.Lock()
         self._rng = np.random.default_rng(scene.seed + 1)
         self._surface: FingerSurface | None = None
@@ -84,6 +85,13 @@ class SimulatedWorld:
         with self._lock:
             self.levels[:] = 0.0
 
+    def apply_change(self, led: int | None, level: float) -> None:
+        """Mirror a real controller's acknowledged change (``None``: all off)."""
+        if led is None:
+            self.all_off()
+        else:
+            self.set_led(led, level)
+
     def _led_transport(self, index: int) -> np.ndarray:
         # The scene is static, so each LED's noiseless light transport is rendered once.
         if index not in self._transport:
@@ -114,6 +122,7 @@ class SimulatedLedController(LedController):
 
     def __init__(self, world: SimulatedWorld, *, latency_ms: float = 0.0) -> None:
         self.world = world
+        world.driven = True
         self.latency_s = latency_ms / 1000.0
         self.is_open = False
 
@@ -150,13 +159,19 @@ class SimulatedLedController(LedController):
 
 
 class SimulatedCamera(Camera):
-    """Renders the world; with a frame rate, exposures start on a fixed frame clock."""
+    """Renders the world; with a frame rate, a free-running global-shutter sensor.
+
+    Frame k is read out at ``origin + k * period`` and was exposed during the
+    ``exposure_us`` before that, so an LED switched while one frame is read out can still
+    light the next one when acknowledgement plus settle time fit in ``period - exposure``.
+    """
 
     name = "simulated"
 
-    def __init__(self, world: SimulatedWorld, *, frame_rate_hz: float = 0.0) -> None:
+    def __init__(self, world: SimulatedWorld, *, frame_rate_hz: float = 0.0, exposure_us: float = 4000.0) -> None:
         self.world = world
         self.frame_period_s = 1.0 / frame_rate_hz if frame_rate_hz > 0 else 0.0
+        self.exposure_s = min(exposure_us / 1e6, self.frame_period_s) if self.frame_period_s else exposure_us / 1e6
         self._clock_origin_s = monotonic_s()
         self._sequence = 0
         self.is_open = False
@@ -176,16 +191,17 @@ class SimulatedCamera(Camera):
         self.is_open = False
 
     def _next_exposure_start(self, not_before_s: float) -> float:
+        earliest = max(not_before_s, monotonic_s())
         if not self.frame_period_s:
-            return max(not_before_s, monotonic_s())
-        elapsed = max(not_before_s, monotonic_s()) - self._clock_origin_s
-        return self._clock_origin_s + np.ceil(elapsed / self.frame_period_s) * self.frame_period_s
+            return earliest
+        # The first readout instant whose exposure window starts at or after ``earliest``.
+        readouts = np.ceil((earliest + self.exposure_s - self._clock_origin_s) / self.frame_period_s)
+        return self._clock_origin_s + readouts * self.frame_period_s - self.exposure_s
 
     def grab(self, *, not_before_s: float, timeout_s: float) -> Frame:
         deadline = monotonic_s() + timeout_s
         start = self._next_exposure_start(not_before_s)
-        # The frame is delivered one frame period after its exposure started.
-        delivered = start + self.frame_period_s
+        delivered = start + self.exposure_s
         if delivered > deadline:
             raise CameraTimeout(f"no frame within {timeout_s:.3f} s")
         wait = start - monotonic_s()

@@ -16,9 +16,15 @@ import numpy as np
 
 from appliance.pipeline.evaluate import angular_error_deg
 from appliance.pipeline.hk import Fresnel, SkinParameters, compare_models
-from appliance.pipeline.lambertian import RejectionSettings, solve_lambertian
+from appliance.pipeline.lambertian import solve_lambertian
 from appliance.pipeline.lights import LightSet
-from appliance.pipeline.reconstruct import ReconstructionSettings, pixel_grid_mm, reconstruct
+from appliance.pipeline.reconstruct import (
+    ReconstructionSettings,
+    lights_at,
+    make_samples,
+    pixel_grid_mm,
+    reconstruct,
+)
 
 HK_MIN_LIGHTS = 4
 
@@ -98,32 +104,21 @@ def compare_models_on_frames(
     pipeline_s = time.perf_counter() - clock
 
     raw = np.asarray(frames, dtype=np.float32)
-    lit = raw if ambient is None else raw - np.asarray(ambient, dtype=np.float32)
-    lit = np.clip(lit, 0.0, None)
-    if lights.any_near:
-        x, y = pixel_grid_mm(mask.shape, pixel_pitch_mm if pixel_pitch_mm is not None else 1.0)
-        directions, irradiance = lights.at_points(np.stack([x[mask], y[mask], lambertian_run.depth[mask]], axis=1))
-        irradiance = irradiance.T
-    else:
-        directions, irradiance = lights.vectors, lights.intensities[:, None]
-    # the noise floor of the Lambertian pipeline: three sigmas of shot and read noise
-    ambient_pixels = np.zeros(int(mask.sum())) if ambient is None else np.asarray(ambient, dtype=np.float32)[mask]
-    dark_floor_dn = 3.0 * np.sqrt(ambient_pixels + 4.0)
+    ambient_frame = np.zeros(raw.shape[1:], np.float32) if ambient is None else np.asarray(ambient, np.float32)
+    x, y = pixel_grid_mm(mask.shape, pixel_pitch_mm if pixel_pitch_mm is not None else 1.0)
+    samples = make_samples(np.clip(raw - ambient_frame, 0.0, None),
+                           raw >= settings.saturation_fraction * (2**bit_depth - 1), ambient_frame, mask, x, y)
+    directions, irradiance = lights_at(samples, lights, lambertian_run.depth[mask])
     # in fractions of full scale, so that rho is at most about 1 and the report's sigma_q
     # thresholds have a scale whatever the bit depth
     full_scale = float(2**bit_depth - 1)
-    intensities = lit[:, mask] / irradiance / full_scale
+    intensities = samples.lit / irradiance / full_scale
     solution = solve_lambertian(
         intensities,
-        raw[:, mask],
+        samples.saturated,
         directions,
-        dark_floor=dark_floor_dn / irradiance / full_scale,
-        settings=RejectionSettings(
-            shadow_fraction=settings.shadow_fraction,
-            saturation_level=settings.saturation_fraction * (2**bit_depth - 1),
-            specular_rejection=settings.specular_rejection,
-            min_lights=HK_MIN_LIGHTS,
-        ),
+        dark_floor=samples.dark_floor / irradiance / full_scale,
+        settings=dataclasses.replace(settings.rejection(), min_lights=HK_MIN_LIGHTS),
     )
     compared = solution.solved
     pixel_lights = directions if directions.ndim == 2 else directions[compared]

@@ -136,16 +136,19 @@ def make_samples(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, ma
     return Samples(lit[:, mask], saturated[:, mask], dark_floor, x[mask], y[mask])
 
 
+def lights_at(samples: Samples, lights: LightSet, heights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Light directions ``(K, 3)`` or ``(N, K, 3)`` and irradiance ``(K, 1)`` or ``(K, N)``
+    seen from the samples' surface points at ``heights`` (mm; unused for distant lights)."""
+    if not lights.any_near:
+        return lights.vectors, lights.intensities[:, None]
+    directions, irradiance = lights.at_points(np.stack([samples.x, samples.y, heights], axis=1))
+    return directions, irradiance.T
+
+
 def solve_at_heights(samples: Samples, lights: LightSet, heights: np.ndarray | None,
                      rejection: RejectionSettings) -> PixelSolution:
     """Robust Lambertian solve with the lights seen from surface points at ``heights`` (mm)."""
-    if lights.any_near:
-        points = np.stack([samples.x, samples.y, heights], axis=1)
-        directions, irradiance = lights.at_points(points)
-        irradiance = irradiance.T
-    else:
-        directions = lights.vectors
-        irradiance = lights.intensities[:, None]
+    directions, irradiance = lights_at(samples, lights, heights)
     return solve_lambertian(samples.lit / irradiance, samples.saturated, directions,
                             dark_floor=samples.dark_floor / irradiance, settings=rejection)
 
