@@ -121,7 +121,8 @@ def compare_models_on_frames(
         settings=dataclasses.replace(settings.rejection(), min_lights=HK_MIN_LIGHTS),
     )
     compared = solution.solved
-    pixel_lights = directions if directions.ndim == 2 else directions[compared]
+    # The HK code takes per-pixel lights pixel-major, (M, K, 3).
+    pixel_lights = directions if directions.ndim == 2 else directions[:, :, compared].transpose(2, 1, 0)
     comparison = compare_models(
         intensities[:, compared].T,
         pixel_lights,

@@ -178,7 +178,7 @@ def solve_per_pixel(
     ----------
     intensities : (K, N) float
     valid : (K, N) bool
-    directions : (N, K, 3) float, unit vectors toward each light from each pixel
+    directions : (3, K, N) float, unit vectors toward each light from each pixel
 
     Returns
     -------
@@ -186,13 +186,16 @@ def solve_per_pixel(
     solved : (N,) bool
         At least three values and a well-conditioned system (``well_conditioned``).
     """
-    weights = valid.T.astype(float)
-    lx, ly, lz = directions[..., 0], directions[..., 1], directions[..., 2]
-    wx, wy, wz = weights * lx, weights * ly, weights * lz
-    a, b, c = (wx * lx).sum(1), (wx * ly).sum(1), (wx * lz).sum(1)
-    d, e, f = (wy * ly).sum(1), (wy * lz).sum(1), (wz * lz).sum(1)
-    values = intensities.T
-    rx, ry, rz = (wx * values).sum(1), (wy * values).sum(1), (wz * values).sum(1)
+    lx, ly, lz = directions
+    weights = valid.astype(directions.dtype)
+
+    def weighted_sum(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+        # One pass over the K x N planes, without temporaries.
+        return np.einsum("kn,kn,kn->n", weights, first, second, optimize=False)
+
+    a, b, c = weighted_sum(lx, lx), weighted_sum(lx, ly), weighted_sum(lx, lz)
+    d, e, f = weighted_sum(ly, ly), weighted_sum(ly, lz), weighted_sum(lz, lz)
+    rx, ry, rz = weighted_sum(lx, intensities), weighted_sum(ly, intensities), weighted_sum(lz, intensities)
     # Adjugate of the symmetric matrix [[a b c] [b d e] [c e f]].
     co_a, co_b, co_c = d * f - e * e, c * e - b * f, b * e - c * d
     co_d, co_e, co_f = a * f - c * c, b * c - a * e, a * d - b * b
@@ -218,13 +221,17 @@ def _solve(intensities: np.ndarray, valid: np.ndarray, directions: np.ndarray) -
     return solve_per_pixel(intensities, valid, directions)
 
 
+def _shading(scaled_normals: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """``b . l`` for every light and pixel, ``(K, N)``; directions (K, 3) or (3, K, N)."""
+    if directions.ndim == 2:
+        return directions @ scaled_normals.T
+    bx, by, bz = scaled_normals.T
+    return directions[0] * bx + directions[1] * by + directions[2] * bz
+
+
 def _predict(scaled_normals: np.ndarray, directions: np.ndarray) -> np.ndarray:
     """Lambertian prediction ``(K, N)`` of ``max(0, b . l)``."""
-    if directions.ndim == 2:
-        shading = directions @ scaled_normals.T
-    else:
-        shading = np.einsum("nki,ni->kn", directions, scaled_normals)
-    return np.clip(shading, 0.0, None)
+    return np.clip(_shading(scaled_normals, directions), 0.0, None)
 
 
 def _rms_residual(intensities: np.ndarray, predicted: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -236,16 +243,18 @@ def specular_cone(scaled_normals: np.ndarray, directions: np.ndarray, cone_deg: 
     """True where a light's half vector lies within ``cone_deg`` of the normal, ``(K, N)``.
 
     The camera looks along v = (0, 0, 1); the specular lobe of skin peaks where the normal
-    bisects light and view, whatever the lobe's exact shape.
+    bisects light and view, whatever the lobe's exact shape. With unit l, the half vector
+    is ``(l + v) / sqrt(2 (1 + l_z))``.
     """
-    norms = np.maximum(np.linalg.norm(scaled_normals, axis=1, keepdims=True), 1e-12)
-    normals = scaled_normals / norms
-    half = directions + np.array([0.0, 0.0, 1.0])
-    half = half / np.linalg.norm(half, axis=-1, keepdims=True)
+    norms = np.maximum(np.linalg.norm(scaled_normals, axis=1), 1e-12)
+    normals = scaled_normals / norms[:, None]
+    view = np.array([0.0, 0.0, 1.0])
     if directions.ndim == 2:
+        half = directions + view
+        half /= np.linalg.norm(half, axis=1, keepdims=True)
         cosine = half @ normals.T
     else:
-        cosine = np.einsum("nki,ni->kn", half, normals)
+        cosine = (_shading(normals, directions) + normals[:, 2]) / np.sqrt(2.0 * (1.0 + directions[2]))
     return cosine > np.cos(np.radians(cone_deg))
 
 
@@ -293,7 +302,7 @@ def solve_lambertian(
         Ambient-subtracted values divided by each light's irradiance factor.
     saturated : (K, N) bool
         Values the sensor clipped.
-    directions : (K, 3) or (N, K, 3) float
+    directions : (K, 3) or (3, K, N) float
         Unit light vectors: shared (distant lights) or per pixel (near lights).
     dark_floor : float or array broadcastable to (K, N)
         Values at or below this are noise, not light.

@@ -74,27 +74,34 @@ class LightSet:
 
         Returns
         -------
-        directions : (N, K, 3) float64
-            Unit vectors from each point toward each light.
-        irradiance : (N, K) float64
+        directions : (3, K, N) float64
+            Unit vectors from each point toward each light, component-major (x, y, z
+            planes of K x N) so that the per-pixel solvers stream over contiguous rows.
+        irradiance : (K, N) float64
             Intensity times, for near lights, the falloff ``(|P| / |P - X|)^2`` (normalised
             so a point at the origin gets 1) and the emission lobe ``(a . -l)^mu``.
         """
-        count = len(self)
-        directions = np.empty((len(points_mm), count, 3))
-        irradiance = np.empty((len(points_mm), count))
+        count, pixels = len(self), len(points_mm)
+        directions = np.empty((3, count, pixels))
+        irradiance = np.empty((count, pixels))
+        x, y, z = (np.ascontiguousarray(points_mm[:, i]) for i in range(3))
         for k in range(count):  # K is small (LEDs); the work inside is vectorised over points
             if not self.near[k]:
-                directions[:, k] = self.vectors[k]
-                irradiance[:, k] = self.intensities[k]
+                directions[:, k] = self.vectors[k][:, None]
+                irradiance[k] = self.intensities[k]
                 continue
             position = self.vectors[k]
-            to_light = position - points_mm
-            distance = np.linalg.norm(to_light, axis=1)
-            directions[:, k] = to_light / distance[:, None]
+            dx, dy, dz = position[0] - x, position[1] - y, position[2] - z
+            distance_sq = dx * dx + dy * dy + dz * dz
+            inverse = 1.0 / np.sqrt(distance_sq)
+            directions[0, k], directions[1, k], directions[2, k] = dx * inverse, dy * inverse, dz * inverse
             reach = np.linalg.norm(position)
-            emission = np.clip(directions[:, k] @ (position / reach), 0.0, None) ** self.anisotropy[k]
-            irradiance[:, k] = self.intensities[k] * (reach / distance) ** 2 * emission
+            falloff = reach**2 / distance_sq
+            if self.anisotropy[k]:
+                axis = position / reach
+                cosine = directions[0, k] * axis[0] + directions[1, k] * axis[1] + directions[2, k] * axis[2]
+                falloff *= np.clip(cosine, 0.0, None) ** self.anisotropy[k]
+            irradiance[k] = self.intensities[k] * falloff
         return directions, irradiance
 
 

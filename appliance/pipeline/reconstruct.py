@@ -18,13 +18,15 @@ from typing import Any
 
 import cv2
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from appliance.errors import BadInput
 from appliance.pipeline.integrate import integrate_normals
 from appliance.pipeline.lambertian import PixelSolution, RejectionSettings, solve_lambertian
 from appliance.pipeline.lights import LightSet, check_not_degenerate
 from appliance.pipeline.mask import segment_finger
-from appliance.pipeline.ridges import masked_blur, ridge_height, ridge_image
+from appliance.pipeline.quality import print_quality
+from appliance.pipeline.ridges import PPI_500_MM, masked_blur, ridge_height, ridge_image
 from appliance.pipeline.unroll import unroll
 
 COARSE_PITCH_MM = 0.16
@@ -137,12 +139,11 @@ def make_samples(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, ma
 
 
 def lights_at(samples: Samples, lights: LightSet, heights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """Light directions ``(K, 3)`` or ``(N, K, 3)`` and irradiance ``(K, 1)`` or ``(K, N)``
+    """Light directions ``(K, 3)`` or ``(3, K, N)`` and irradiance ``(K, 1)`` or ``(K, N)``
     seen from the samples' surface points at ``heights`` (mm; unused for distant lights)."""
     if not lights.any_near:
         return lights.vectors, lights.intensities[:, None]
-    directions, irradiance = lights.at_points(np.stack([samples.x, samples.y, heights], axis=1))
-    return directions, irradiance.T
+    return lights.at_points(np.stack([samples.x, samples.y, heights], axis=1))
 
 
 def solve_at_heights(samples: Samples, lights: LightSet, heights: np.ndarray | None,
@@ -271,6 +272,24 @@ def reconstruct(
     mask : (H, W) bool, optional
         Finger mask; segmented from the frames when absent.
     """
+    # Our BLAS calls are tiny (3-column products, short dot products); OpenBLAS's worker
+    # threads only spin against the web server and the camera thread on a 2-core board,
+    # making a 550k-element dot product 30 times slower than on one thread.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _reconstruct(frames, lights, bit_depth=bit_depth, ambient=ambient,
+                            pixel_pitch_mm=pixel_pitch_mm, mask=mask, settings=settings)
+
+
+def _reconstruct(
+    frames: np.ndarray,
+    lights: LightSet,
+    *,
+    bit_depth: int,
+    ambient: np.ndarray | None,
+    pixel_pitch_mm: float | None,
+    mask: np.ndarray | None,
+    settings: ReconstructionSettings,
+) -> Reconstruction:
     timings: dict[str, float] = {}
     clock = time.perf_counter()
     if len(lights) != len(frames):
@@ -318,9 +337,10 @@ def reconstruct(
     clock = time.perf_counter()
     relief = ridge_height(depth, mask, pixel_pitch_mm=pitch, sigma_mm=0.5 if pixel_pitch_mm else 12.0)
     ridges = ridge_image(relief, mask, pixel_pitch_mm=pitch, window_mm=1.0 if pixel_pitch_mm else 25.0)
-    fingerprint = None
+    fingerprint, print_figures = None, {}
     if pixel_pitch_mm is not None:
-        fingerprint, _ = unroll(ridges, depth, mask, pixel_pitch_mm=pixel_pitch_mm)
+        fingerprint, print_mask = unroll(ridges, depth, mask, pixel_pitch_mm=pixel_pitch_mm)
+        print_figures = print_quality(fingerprint, print_mask, pitch_mm=PPI_500_MM)
     timings["ridges"] = time.perf_counter() - clock
 
     def on_mask(values: np.ndarray) -> np.ndarray:
@@ -348,5 +368,6 @@ def reconstruct(
             "unsolved_pixels": unsolved,
             "mean_lights_used": float(solution.lights_used.mean()),
             "mean_confidence": float(confidence.mean()),
+            "print": print_figures,
         },
     )

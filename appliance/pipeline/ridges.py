@@ -8,12 +8,28 @@ import numpy as np
 PPI_500_MM = 25.4 / 500.0
 
 
+# Past this sigma a blur runs on a decimated image: the result is smooth at the scale of
+# the decimation, and the cost falls by the square of the factor.
+DIRECT_BLUR_MAX_SIGMA_PX = 6.0
+
+
+def gaussian_blur(image: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Gaussian blur ``(H, W)`` float32; wide kernels are applied at a coarser scale."""
+    image = image.astype(np.float32)
+    if sigma_px <= DIRECT_BLUR_MAX_SIGMA_PX:
+        return cv2.GaussianBlur(image, (0, 0), sigma_px)
+    factor = int(sigma_px // 3)
+    rows, cols = image.shape
+    small = cv2.resize(image, (max(1, cols // factor), max(1, rows // factor)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma_px / factor)
+    return cv2.resize(small, (cols, rows), interpolation=cv2.INTER_LINEAR)
+
+
 def masked_blur(image: np.ndarray, mask: np.ndarray, sigma_px: float) -> np.ndarray:
     """Gaussian blur of ``image`` using only pixels in ``mask`` (normalised convolution)."""
-    weights = mask.astype(np.float32)
-    values = np.where(mask, image, 0.0).astype(np.float32)
-    blurred = cv2.GaussianBlur(values, (0, 0), sigma_px)
-    norm = cv2.GaussianBlur(weights, (0, 0), sigma_px)
+    values = np.where(mask, image, 0.0)
+    blurred = gaussian_blur(values, sigma_px)
+    norm = gaussian_blur(mask.astype(np.float32), sigma_px)
     return np.where(norm > 1e-6, blurred / np.maximum(norm, 1e-6), 0.0)
 
 

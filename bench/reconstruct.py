@@ -1,0 +1,185 @@
+"""Reconstruction accuracy, speed and memory on simulated fingers, in one run.
+
+Run from the repository root::
+
+    python -m bench.reconstruct                 # 0.3, 1.3 and 5 MP
+    python -m bench.reconstruct --sizes 0.3     # quicker
+
+For every scene and size it prints the mean and median angular error of the normals
+against the simulator's truth, the depth error (RMS after removing the constant, in
+micrometres), the ridge-spacing error in the 500 ppi print (median and worst usable
+block), per-stage times (medians over repeats) and the peak memory of one
+reconstruction (tracemalloc, numpy's allocations included). The baseline, measured in
+the same run on the same frames, mask and light geometry, is plain least squares on
+every value with no rejection.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+import tracemalloc
+
+import numpy as np
+
+from appliance.config import AppConfig
+from appliance.hardware.simulated import SimulatedWorld
+from appliance.pipeline.evaluate import angular_error_deg, depth_error
+from appliance.pipeline.lambertian import plain_least_squares
+from appliance.pipeline.quality import block_figures
+from appliance.pipeline.reconstruct import (
+    ReconstructionSettings,
+    lights_at,
+    make_samples,
+    pixel_grid_mm,
+    reconstruct,
+)
+from appliance.pipeline.ridges import PPI_500_MM
+from appliance.processing import rig_lights
+
+SIZES = {  # megapixels -> (width, height, pixel pitch mm): the same finger at every size
+    "0.3": (640, 480, 0.04),
+    "1.3": (1280, 1024, 0.02),
+    "5": (2592, 1944, 0.01),
+}
+# lambertian: matte skin, distant LEDs; specular: + an oily lobe twice the default's
+# strength and an exposure that clips it (attached and cast shadows throughout);
+# near: the same skin under near LEDs (inverse-square falloff, per-pixel directions).
+SCENES = {
+    "lambertian": {"rig": {"light_model": "distant"}, "simulator": {"reflectance": "lambertian"}},
+    "specular": {
+        "rig": {"light_model": "distant"},
+        "simulator": {"specular_strength": 0.5, "exposure_gain": 1.1},
+    },
+    "near": {
+        "rig": {"light_model": "near"},
+        "simulator": {"specular_strength": 0.5, "exposure_gain": 1.1},
+    },
+}
+
+
+def render(scene: dict, size: str) -> tuple[AppConfig, SimulatedWorld, np.ndarray, np.ndarray]:
+    width, height, pitch = SIZES[size]
+    config = AppConfig(
+        camera={"backend": "simulated", "width": width, "height": height, "bit_depth": 10},
+        rig={**scene["rig"], "pixel_pitch_mm": pitch},
+        simulator=scene["simulator"],
+    )
+    world = SimulatedWorld.from_config(config)
+    world.all_off()
+    ambient = world.render()
+    frames = []
+    for led in range(1, len(world.leds) + 1):
+        world.all_off()
+        world.set_led(led, 1.0)
+        frames.append(world.render())
+    world.all_off()
+    return config, world, ambient, np.stack(frames)
+
+
+def plain_baseline(result, frames, ambient, lights, pitch) -> tuple[np.ndarray, float]:
+    """Normals of plain least squares at the robust solve's geometry, and its time."""
+    mask = result.mask
+    raw = frames.astype(np.float32)
+    x, y = pixel_grid_mm(mask.shape, pitch)
+    samples = make_samples(np.clip(raw - ambient, 0, None), raw >= 1e9, ambient.astype(np.float32), mask, x, y)
+    started = time.perf_counter()
+    directions, irradiance = lights_at(samples, lights, result.depth[mask])
+    solution = plain_least_squares(samples.lit / irradiance, directions)
+    elapsed = time.perf_counter() - started
+    normals = np.full(mask.shape + (3,), np.nan)
+    normals[mask] = solution.normals
+    return normals, elapsed
+
+
+def run(scene_name: str, size: str, repeats: int) -> dict:
+    config, world, ambient, frames = render(SCENES[scene_name], size)
+    truth = world.ground_truth()
+    lights = rig_lights(config, list(range(1, len(world.leds) + 1)))
+    pitch = config.rig.pixel_pitch_mm
+    settings = ReconstructionSettings()
+
+    def once():
+        return reconstruct(frames, lights, bit_depth=10, ambient=ambient, pixel_pitch_mm=pitch, settings=settings)
+
+    timings, totals = [], []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result = once()
+        totals.append(time.perf_counter() - started)
+        timings.append(result.timings_s)
+    tracemalloc.start()
+    once()
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+
+    common = result.mask & truth["mask"]
+    robust = angular_error_deg(result.normals, truth["normals"], common)
+    baseline_normals, baseline_s = plain_baseline(result, frames, ambient, lights, pitch)
+    plain = angular_error_deg(baseline_normals, truth["normals"], common)
+    depth_um = 1000 * np.sqrt(np.mean(depth_error(result.depth, truth["depth"], common) ** 2))
+    blocks = block_figures(result.fingerprint, result.fingerprint < 255, pitch_mm=PPI_500_MM)
+    spacing = np.abs(blocks.period_mm[blocks.usable] / world.scene.ridge_period_mm - 1) * 100
+    stages = {name: statistics.median(t.get(name, 0.0) for t in timings) for name in timings[0]}
+    return {
+        "scene": scene_name,
+        "size": size,
+        "pixels": frames.shape[1] * frames.shape[2],
+        "mask_share": float(result.mask.mean()),
+        "mean_deg": float(robust.mean()),
+        "median_deg": float(np.median(robust)),
+        "plain_mean_deg": float(plain.mean()),
+        "plain_median_deg": float(np.median(plain)),
+        "depth_rms_um": float(depth_um),
+        "spacing_median_pct": float(np.median(spacing)) if spacing.size else float("nan"),
+        "spacing_max_pct": float(spacing.max()) if spacing.size else float("nan"),
+        "usable_area_mm2": float(blocks.usable.sum() * (32 * PPI_500_MM) ** 2),
+        "total_s": statistics.median(totals),
+        "stages_s": stages,
+        "plain_solve_s": baseline_s,
+        "peak_mb": peak / 2**20,
+    }
+
+
+def print_tables(rows: list[dict]) -> None:
+    print("\nAccuracy against the simulator's ground truth (robust pipeline vs plain least squares)")
+    header = (f"{'scene':<12}{'MP':>5}{'mean deg':>10}{'median':>8}{'plain mean':>12}{'plain med':>11}"
+              f"{'ratio':>7}{'depth um':>10}{'spacing med %':>15}{'max %':>7}{'usable mm2':>12}")
+    print(header)
+    print("-" * len(header))
+    for r in rows:
+        print(f"{r['scene']:<12}{r['size']:>5}{r['mean_deg']:>10.2f}{r['median_deg']:>8.2f}{r['plain_mean_deg']:>12.2f}"
+              f"{r['plain_median_deg']:>11.2f}{r['mean_deg'] / r['plain_mean_deg']:>7.2f}{r['depth_rms_um']:>10.1f}"
+              f"{r['spacing_median_pct']:>15.2f}{r['spacing_max_pct']:>7.2f}{r['usable_area_mm2']:>12.0f}")
+    stage_names = sorted({name for r in rows for name in r["stages_s"]},
+                         key=["mask", "near_light", "normals", "integration", "ridges"].index)
+    print("\nTime (median seconds over repeats) and peak memory of one reconstruction")
+    header = f"{'scene':<12}{'MP':>5}{'total s':>9}" + "".join(f"{n:>12}" for n in stage_names) + \
+        f"{'plain LS s':>12}{'peak MB':>9}"
+    print(header)
+    print("-" * len(header))
+    for r in rows:
+        print(f"{r['scene']:<12}{r['size']:>5}{r['total_s']:>9.3f}"
+              + "".join(f"{r['stages_s'].get(n, 0.0):>12.3f}" for n in stage_names)
+              + f"{r['plain_solve_s']:>12.3f}{r['peak_mb']:>9.0f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sizes", default="0.3,1.3,5", help="comma-separated megapixel sizes: 0.3, 1.3, 5")
+    parser.add_argument("--scenes", default=",".join(SCENES), help="comma-separated scene names")
+    parser.add_argument("--repeats", type=int, default=3, help="timed repeats per case (5 MP: at most 2)")
+    args = parser.parse_args(argv)
+    rows = []
+    for size in args.sizes.split(","):
+        for scene in args.scenes.split(","):
+            repeats = min(args.repeats, 2) if size == "5" else args.repeats
+            rows.append(run(scene, size, repeats))
+            print(f"done: {scene} at {size} MP", flush=True)
+    print_tables(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
