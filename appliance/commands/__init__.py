@@ -8,4 +8,5 @@ COMMAND_MODULES = (
     "serve",
     "capture",
     "reconstruct",
+    "calibrate",
 )

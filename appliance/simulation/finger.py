@@ -23,8 +23,8 @@ RIM_MIN_NZ = float(np.cos(np.radians(85.0)))
 
 
 @dataclasses.dataclass(frozen=True)
-class FingerSurface:
-    """The visible surface (finger and background plane) on the camera's pixel grid.
+class Surface:
+    """A visible height field on the camera's pixel grid: what the renderer needs.
 
     Attributes
     ----------
@@ -35,24 +35,38 @@ class FingerSurface:
     albedo : (H, W) float64
         Diffuse albedo in [0, 1].
     mask : (H, W) bool
-        True on the finger.
-    skin_uv_mm : (H, W, 2) float64
-        Arc-length skin coordinates ``(u, v)`` in mm, NaN off the finger.
+        True on the object of interest (the finger, a calibration target).
     pixel_pitch_mm : float
-    ridge_period_mm : float
+    mirror_reflectance : (H, W) float64 or None
+        Fraction of light a polished surface reflects like a mirror (a chrome sphere);
+        None for matte scenes.
     """
 
     height_mm: np.ndarray
     normals: np.ndarray
     albedo: np.ndarray
     mask: np.ndarray
-    skin_uv_mm: np.ndarray
     pixel_pitch_mm: float
-    ridge_period_mm: float
+    mirror_reflectance: np.ndarray | None = dataclasses.field(default=None, kw_only=True)
 
     @property
     def shape(self) -> tuple[int, int]:
         return self.height_mm.shape  # type: ignore[return-value]
+
+
+@dataclasses.dataclass(frozen=True)
+class FingerSurface(Surface):
+    """The fingertip (and background plane), with the skin coordinates of its ridges.
+
+    Attributes
+    ----------
+    skin_uv_mm : (H, W, 2) float64
+        Arc-length skin coordinates ``(u, v)`` in mm, NaN off the finger.
+    ridge_period_mm : float
+    """
+
+    skin_uv_mm: np.ndarray
+    ridge_period_mm: float
 
 
 def pixel_coordinates_mm(shape: tuple[int, int], pixel_pitch_mm: float) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from appliance.config import SceneConfig
-from appliance.simulation.finger import FingerSurface, pixel_coordinates_mm
+from appliance.simulation.finger import Surface, pixel_coordinates_mm
 
 VIEW = np.array([0.0, 0.0, 1.0])
 
@@ -23,13 +23,16 @@ class Led:
     """An LED of the ring in the camera frame.
 
     ``position_mm`` for a near LED; for a distant one only its direction matters and the
-    light arrives parallel from ``position_mm / |position_mm|``.
+    light arrives parallel from ``position_mm / |position_mm|``. ``emitter_radius_mm`` is
+    the radius of the LED's glowing disc: diffuse shading treats the LED as a point, but a
+    mirror shows the disc, so a chrome sphere's highlight is a blob, not a single pixel.
     """
 
     position_mm: tuple[float, float, float]
     intensity: float = 1.0
     anisotropy: float = 0.0
     near: bool = True
+    emitter_radius_mm: float = 3.0
 
     @property
     def direction(self) -> np.ndarray:
@@ -37,7 +40,7 @@ class Led:
         return p / np.linalg.norm(p)
 
 
-def surface_points_mm(surface: FingerSurface) -> np.ndarray:
+def surface_points_mm(surface: Surface) -> np.ndarray:
     """3D points ``(H, W, 3)`` of the visible surface, mm."""
     x, y = pixel_coordinates_mm(surface.shape, surface.pixel_pitch_mm)
     return np.stack([x, y, surface.height_mm], axis=-1)
@@ -63,7 +66,7 @@ def incident_light(points_mm: np.ndarray, led: Led) -> tuple[np.ndarray, np.ndar
     return light, led.intensity * falloff * emission
 
 
-def cast_shadow(surface: FingerSurface, light: np.ndarray, *, max_steps: int = 96) -> np.ndarray:
+def cast_shadow(surface: Surface, light: np.ndarray, *, max_steps: int = 96) -> np.ndarray:
     """True where the path from the surface toward the light is blocked, ``(H, W)`` bool.
 
     Marches each pixel's ray over the height field with steps that start at a pixel
@@ -101,11 +104,43 @@ def cast_shadow(surface: FingerSurface, light: np.ndarray, *, max_steps: int = 9
     return blocked
 
 
-def light_transport(surface: FingerSurface, led: Led, scene: SceneConfig) -> np.ndarray:
+def mirror_reflection(surface: Surface, led: Led, light: np.ndarray, irradiance: np.ndarray) -> np.ndarray:
+    """Radiance ``(H, W)`` float64 of the LED's disc as a mirror-like surface reflects it.
+
+    A pixel sees the LED where its reflected view ray ``r = 2 (n . v) n - v`` points
+    within the disc's angular radius of the light vector. The disc's radiance follows from
+    the irradiance it gives: in units where a white Lambertian surface under irradiance E
+    has radiance E, a disc of radius ``a`` at distance ``d`` has radiance ``E (d / a)^2``.
+    Edges are anti-aliased by the pixel's coverage, estimated from how fast the angle to
+    the LED changes per pixel, so that highlight centroids are sub-pixel accurate.
+
+    Parameters
+    ----------
+    surface : Surface with ``mirror_reflectance``
+    led : Led with ``emitter_radius_mm > 0``
+    light, irradiance : (H, W, 3), (H, W)
+        From ``incident_light`` at the surface points.
+    """
+    position = np.asarray(led.position_mm, dtype=float)
+    distance = (
+        np.linalg.norm(position - surface_points_mm(surface), axis=-1) if led.near else np.linalg.norm(position)
+    )
+    cos_view = surface.normals[..., 2]
+    reflected = 2.0 * cos_view[..., None] * surface.normals - VIEW
+    angle = np.arccos(np.clip(np.einsum("hwc,hwc->hw", reflected, light), -1.0, 1.0))
+    angular_radius = np.arctan(led.emitter_radius_mm / distance)
+    angle_per_pixel = np.maximum(np.hypot(*np.gradient(angle)), 1e-9)
+    coverage = np.clip(0.5 + (angular_radius - angle) / angle_per_pixel, 0.0, 1.0)
+    disc_radiance = irradiance * (distance / led.emitter_radius_mm) ** 2
+    return surface.mirror_reflectance * coverage * disc_radiance * (cos_view > 0)
+
+
+def light_transport(surface: Surface, led: Led, scene: SceneConfig) -> np.ndarray:
     """Noiseless radiance ``(H, W)`` float32 under one LED at full level.
 
     Lambertian diffuse term (blurred by subsurface scattering), a Blinn-Phong specular
-    lobe of the skin's oil film, attached and cast shadows. Radiance is in units where a
+    lobe of the skin's oil film, the LED's mirror image where the surface has a
+    ``mirror_reflectance``, attached and cast shadows. Radiance is in units where a
     white Lambertian surface facing a distant LED of intensity 1 gives 1.
     """
     points = surface_points_mm(surface)
@@ -126,10 +161,12 @@ def light_transport(surface: FingerSurface, led: Led, scene: SceneConfig) -> np.
         specular = scene.specular_strength * cos_half**scene.specular_shininess * irradiance * lit
         # The background is matte; only skin carries the oil film.
         radiance = radiance + specular * surface.mask
+    if surface.mirror_reflectance is not None:
+        radiance = radiance + mirror_reflection(surface, led, light, irradiance) * lit
     return radiance.astype(np.float32)
 
 
-def ambient_radiance(surface: FingerSurface, scene: SceneConfig) -> np.ndarray:
+def ambient_radiance(surface: Surface, scene: SceneConfig) -> np.ndarray:
     """Room light ``(H, W)`` float32 in full-scale units: soft, from above, uneven."""
     rows, cols = surface.shape
     gradient = np.linspace(0.7, 1.3, cols, dtype=np.float32)[None, :].repeat(rows, axis=0)

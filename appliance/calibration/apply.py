@@ -1,0 +1,93 @@
+"""Using a calibration: calibrated lights and pitch for the pipeline, flat-fielded frames.
+
+Intended wiring (``appliance.processing``)::
+
+    lights = apply_calibration(rig_lights(config, leds), leds, record)
+    pitch = calibrated_pitch_mm(config.rig.pixel_pitch_mm, record)
+    signal = flat_field(frames, gain_stack(record, leds, frames.shape[1:]), ambient=ambient)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from appliance.calibration.record import CalibrationRecord
+from appliance.errors import BadInput
+from appliance.pipeline.lights import LightSet
+
+
+def apply_calibration(lights: LightSet, led_numbers: list[int], record: CalibrationRecord) -> LightSet:
+    """``lights`` with the calibrated geometry and relative intensities of the given LEDs.
+
+    A near light takes the LED's triangulated position, a distant one its measured
+    direction; an LED the record does not know keeps its configured values. Intensities
+    are multiplied by the measured relative intensity.
+
+    Parameters
+    ----------
+    lights : LightSet of K lights, e.g. from ``processing.rig_lights``
+    led_numbers : list of K int
+        The 1-based LED of each light.
+    record : CalibrationRecord
+    """
+    if len(led_numbers) != len(lights):
+        raise ValueError(f"{len(lights)} lights but {len(led_numbers)} LED numbers")
+    vectors, intensities = lights.vectors.copy(), lights.intensities.copy()
+    for k, number in enumerate(led_numbers):
+        led = record.led(number)
+        if led is None:
+            continue
+        measured = led.position_mm if lights.near[k] else led.direction
+        if measured is not None:
+            vectors[k] = measured
+        if led.relative_intensity is not None:
+            intensities[k] *= led.relative_intensity
+    return dataclasses.replace(lights, vectors=vectors, intensities=intensities)
+
+
+def calibrated_pitch_mm(configured_mm: float | None, record: CalibrationRecord) -> float | None:
+    """The measured pixel pitch where the record has one, else the configured one."""
+    return configured_mm if record.pixel_pitch_mm is None else record.pixel_pitch_mm
+
+
+def gain_stack(record: CalibrationRecord, led_numbers: list[int], shape: tuple[int, int]) -> np.ndarray:
+    """Gain maps ``(K, H, W)`` float32 of the given LEDs; 1 for an LED without one.
+
+    Raises
+    ------
+    BadInput
+        When a gain map was measured at another image size.
+    """
+    gains = np.ones((len(led_numbers), *shape), dtype=np.float32)
+    for k, number in enumerate(led_numbers):
+        led = record.led(number)
+        if led is None or led.gain is None:
+            continue
+        if led.gain.shape != tuple(shape):
+            raise BadInput(f"LED {number}: the calibration's gain map is {led.gain.shape}, the frames are {tuple(shape)}")
+        gains[k] = led.gain
+    return gains
+
+
+def flat_field(frames: np.ndarray, gains: np.ndarray, *, ambient: np.ndarray | None = None) -> np.ndarray:
+    """Frames with ambient removed and each divided by its LED's gain map.
+
+    Parameters
+    ----------
+    frames : (K, H, W) raw values
+    gains : (K, H, W) positive float
+    ambient : (H, W), optional
+        Subtracted before dividing: room light did not come from the LED, so its share of
+        the gain (the LED's lobe) does not apply to it.
+
+    Returns
+    -------
+    (K, H, W) float32 in the frames' units. Saturation must be judged on the raw frames,
+    before this, since dividing moves values off the sensor's full scale.
+    """
+    if gains.shape != frames.shape:
+        raise BadInput(f"gain maps are {gains.shape}, frames {frames.shape}")
+    signal = frames.astype(np.float32) - (0.0 if ambient is None else ambient.astype(np.float32))
+    return signal / gains
