@@ -5,12 +5,16 @@ Intended wiring (``appliance.processing``)::
     lights = apply_calibration(rig_lights(config, leds), leds, record)
     pitch = calibrated_pitch_mm(config.rig.pixel_pitch_mm, record)
     signal = flat_field(frames, gain_stack(record, leds, frames.shape[1:]), ambient=ambient)
+    signal = undistort_frames(signal, record)
+
+Flat-field first: the gain maps were measured on the sensor's own pixel grid.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+import cv2
 import numpy as np
 
 from appliance.calibration.record import CalibrationRecord
@@ -91,3 +95,14 @@ def flat_field(frames: np.ndarray, gains: np.ndarray, *, ambient: np.ndarray | N
         raise BadInput(f"gain maps are {gains.shape}, frames {frames.shape}")
     signal = frames.astype(np.float32) - (0.0 if ambient is None else ambient.astype(np.float32))
     return signal / gains
+
+
+def undistort_frames(frames: np.ndarray, record: CalibrationRecord) -> np.ndarray:
+    """Frames ``(K, H, W)`` resampled to remove the lens's radial distortion (bilinear).
+
+    Returned unchanged when the record has no lens calibration. The dtype is kept; the
+    calibrated pixel pitch refers to the undistorted grid.
+    """
+    if record.camera_matrix is None:
+        return frames
+    return np.stack([cv2.undistort(frame, record.camera_matrix, record.distortion) for frame in frames])

@@ -42,8 +42,9 @@ RECORD_FILE = "calibration.json"
 class LedCalibration:
     """What calibration found for one LED (numbered from 1); None where not measured.
 
-    direction : (3,) unit vector toward the LED from the sphere's highlight (mean over
-    placements); position_mm : (3,) mm; position_rms_mm : spread of its triangulated rays;
+    direction : (3,) unit vector toward the LED as seen from the origin (from its
+    triangulated position, else the mean of its highlight directions); position_mm : (3,)
+    mm; position_rms_mm : RMS distance of its triangulated rays from the position;
     relative_intensity : brightness relative to the mean LED; gain : (H, W) float32.
     """
 

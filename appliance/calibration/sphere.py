@@ -22,6 +22,9 @@ VIEW = np.array([0.0, 0.0, 1.0])
 
 # A disc smaller than this is not a calibration sphere but a speck.
 MIN_RADIUS_PX = 10.0
+# Share of the fitted circle's outline that must be in the frame (the contour follows
+# pixel steps, about 0.9 points per pixel of arc).
+MIN_OUTLINE_SEEN = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,7 +128,8 @@ def find_sphere(image: np.ndarray, *, expected_radius_px: float | None = None, w
         When no round dark blob of a plausible size is in the image.
     """
     smooth = cv2.GaussianBlur(image.astype(np.float32), (0, 0), 1.0)
-    # The background covers most of the frame, the dark sphere a good part of the rest.
+    # The background covers most of the frame (its 60th percentile is background), the
+    # dark sphere a good part of the rest (its 2nd percentile is sphere).
     background, sphere = np.percentile(smooth, [60, 2])
     if not background > sphere:
         raise BadInput(f"{what}: no sphere found (the image has no contrast)")
@@ -140,10 +144,12 @@ def find_sphere(image: np.ndarray, *, expected_radius_px: float | None = None, w
     if inside.sum() < 20:
         raise BadInput(f"{what}: no sphere found (no dark round outline)")
     circle, residual = fit_circle(outline[inside])
-    if circle.radius_px < MIN_RADIUS_PX or residual > max(1.5, 0.03 * circle.radius_px):
+    # A straight edge (a shading gradient) fits a huge circle well, but covers little of it.
+    seen = inside.sum() / (2 * np.pi * circle.radius_px)
+    if circle.radius_px < MIN_RADIUS_PX or residual > max(1.5, 0.03 * circle.radius_px) or seen < MIN_OUTLINE_SEEN:
         raise BadInput(
-            f"{what}: no sphere found (the darkest blob is not round: radius {circle.radius_px:.1f} px, "
-            f"outline off a circle by {residual:.1f} px RMS)"
+            f"{what}: no sphere found (the darkest blob is not a disc: radius {circle.radius_px:.1f} px, "
+            f"outline off a circle by {residual:.1f} px RMS, {seen:.0%} of its outline in view)"
         )
     edge = refine_outline(smooth, circle)
     if len(edge) >= 20:
@@ -173,6 +179,7 @@ def find_highlight(image: np.ndarray, sphere: Circle, *, what: str) -> np.ndarra
     on_sphere = np.hypot(cols - sphere.col, rows - sphere.row) < 0.95 * sphere.radius_px
     values = image.astype(np.float64)
     floor = float(np.median(values[on_sphere]))
+    # Robust noise level; the added count keeps it above 0 on quantised, noiseless images.
     noise = 1.4826 * float(np.median(np.abs(values[on_sphere] - floor))) + 1.0
     peak_index = np.argmax(np.where(on_sphere, values, -np.inf))
     peak = float(values.flat[peak_index])

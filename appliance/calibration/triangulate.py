@@ -7,6 +7,8 @@ least-squares closest point to those rays.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from appliance.calibration.sphere import HighlightObservation
@@ -42,7 +44,29 @@ def closest_point_to_rays(origins: np.ndarray, directions: np.ndarray) -> tuple[
     return point, distances
 
 
-def led_positions(placements: list[list[HighlightObservation]]) -> dict[int, tuple[np.ndarray, float]]:
+@dataclasses.dataclass(frozen=True)
+class TriangulatedLed:
+    """One LED's triangulated position.
+
+    Attributes
+    ----------
+    position_mm : (3,) float64
+        Camera frame, mm.
+    rms_mm : float
+        RMS distance of the LED's rays from the position: how well they meet.
+    spread_deg : float
+        Largest angle between two of its rays. Rays that meet well can still fix the
+        position poorly along their common direction when this is small (placements too
+        close together, or lined up toward the LED): the error along the rays is about
+        the direction error over the spread's sine.
+    """
+
+    position_mm: np.ndarray
+    rms_mm: float
+    spread_deg: float
+
+
+def led_positions(placements: list[list[HighlightObservation]]) -> dict[int, TriangulatedLed]:
     """Each LED's position from its highlight rays over several sphere placements.
 
     Parameters
@@ -53,8 +77,7 @@ def led_positions(placements: list[list[HighlightObservation]]) -> dict[int, tup
     Returns
     -------
     dict
-        LED number -> (position (3,) mm in the camera frame, RMS distance of its rays
-        from that position, mm).
+        LED number -> TriangulatedLed.
 
     Raises
     ------
@@ -80,5 +103,10 @@ def led_positions(placements: list[list[HighlightObservation]]) -> dict[int, tup
             position, distances = closest_point_to_rays(origins, directions)
         except ValueError:
             raise BadInput(f"LED {led}: its highlight rays are parallel; move the sphere farther between placements") from None
-        positions[led] = (position, float(np.sqrt(np.mean(distances**2))))
+        cosines = np.clip(directions @ directions.T, -1.0, 1.0)
+        positions[led] = TriangulatedLed(
+            position_mm=position,
+            rms_mm=float(np.sqrt(np.mean(distances**2))),
+            spread_deg=float(np.degrees(np.arccos(cosines.min()))),
+        )
     return positions

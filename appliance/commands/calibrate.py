@@ -109,10 +109,14 @@ def read_placement_height(folder: Path) -> float:
     return float(height)
 
 
-def simulated_exposure(radiance: np.ndarray, config: AppConfig) -> np.ndarray:
-    scene = config.simulator
-    rng = np.random.default_rng(scene.seed + 2)
-    return expose(radiance, bit_depth=config.camera.bit_depth, scene=scene, rng=rng)
+def simulated_camera(config: AppConfig):
+    """``take(radiance) -> raw frame`` with the configured sensor, fresh noise each frame."""
+    rng = np.random.default_rng(config.simulator.seed + 2)
+
+    def take(radiance: np.ndarray) -> np.ndarray:
+        return expose(radiance, bit_depth=config.camera.bit_depth, scene=config.simulator, rng=rng)
+
+    return take
 
 
 def frame_shape(config: AppConfig) -> tuple[int, int]:
@@ -152,7 +156,7 @@ def run_pitch(args: argparse.Namespace, config_loader) -> int:
             shape, config.rig.pixel_pitch_mm, square_mm=square_mm, squares=squares,
             radial_distortion=(args.simulate_k1, args.simulate_k2),
         )
-        image = simulated_exposure(radiance, config)
+        image = simulated_camera(config)(radiance)
     else:
         if args.square_mm is None:
             raise BadInput("--square-mm is required with a checkerboard image")
@@ -196,14 +200,12 @@ def run_sphere(args: argparse.Namespace, config_loader) -> int:
     led_numbers = list(range(1, config.rig.leds.count + 1))
     if args.simulate:
         radius_mm = args.radius_mm or round(frame_shape(config)[0] * pitch / 5.0, 2)
-        leds = rig_leds(config)
+        leds, take = rig_leds(config), simulated_camera(config)
+        gain = config.simulator.exposure_gain
         captures = []
         for centre in simulated_placements(config, radius_mm):
             surface = targets.mirror_sphere(frame_shape(config), pitch, centre_mm=centre, radius_mm=radius_mm)
-            frames = [
-                simulated_exposure(config.simulator.exposure_gain * targets.target_radiance(surface, led, config.simulator), config)
-                for led in leds
-            ]
+            frames = [take(gain * targets.target_radiance(surface, led, config.simulator)) for led in leds]
             captures.append((f"placement at z = {centre[2]:.1f} mm", np.stack(frames), None, centre[2]))
     else:
         if args.radius_mm is None or not args.radius_mm > 0:
@@ -224,7 +226,7 @@ def run_sphere(args: argparse.Namespace, config_loader) -> int:
     leds_found = {}
     for k, number in enumerate(led_numbers):
         if number in positions:
-            position, rms = positions[number]
+            position, rms = positions[number].position_mm, positions[number].rms_mm
             # Seen from the origin, as a distant-light model means it.
             direction = position / np.linalg.norm(position)
         else:
@@ -240,6 +242,7 @@ def run_sphere(args: argparse.Namespace, config_loader) -> int:
                 "direction": np.round(led.direction, 4).tolist(),
                 "position_mm": None if led.position_mm is None else np.round(led.position_mm, 3).tolist(),
                 "position_rms_mm": led.position_rms_mm,
+                "ray_spread_deg": positions[n].spread_deg if n in positions else None,
             }
             for n, led in leds_found.items()
         },
@@ -264,7 +267,8 @@ def run_white(args: argparse.Namespace, config_loader) -> int:
         radiance = np.stack([targets.target_radiance(plane, led, config.simulator, sensor_gain=response)
                              for led in rig_leds(config)])
         # The operator sets the exposure so that the brightest frame just stays unclipped.
-        frames = np.stack([simulated_exposure(r * (0.8 / radiance.max()), config) for r in radiance])
+        take = simulated_camera(config)
+        frames = np.stack([take(r * (0.8 / radiance.max())) for r in radiance])
         ambient = None
     else:
         frames, ambient = read_led_folder(args.folder, len(led_numbers), config.camera.bit_depth)

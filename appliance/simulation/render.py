@@ -104,7 +104,9 @@ def cast_shadow(surface: Surface, light: np.ndarray, *, max_steps: int = 96) -> 
     return blocked
 
 
-def mirror_reflection(surface: Surface, led: Led, light: np.ndarray, irradiance: np.ndarray) -> np.ndarray:
+def mirror_reflection(
+    surface: Surface, led: Led, points_mm: np.ndarray, light: np.ndarray, irradiance: np.ndarray
+) -> np.ndarray:
     """Radiance ``(H, W)`` float64 of the LED's disc as a mirror-like surface reflects it.
 
     A pixel sees the LED where its reflected view ray ``r = 2 (n . v) n - v`` points
@@ -118,13 +120,11 @@ def mirror_reflection(surface: Surface, led: Led, light: np.ndarray, irradiance:
     ----------
     surface : Surface with ``mirror_reflectance``
     led : Led with ``emitter_radius_mm > 0``
-    light, irradiance : (H, W, 3), (H, W)
-        From ``incident_light`` at the surface points.
+    points_mm, light, irradiance : (H, W, 3), (H, W, 3), (H, W)
+        The surface points and ``incident_light`` there.
     """
     position = np.asarray(led.position_mm, dtype=float)
-    distance = (
-        np.linalg.norm(position - surface_points_mm(surface), axis=-1) if led.near else np.linalg.norm(position)
-    )
+    distance = np.linalg.norm(position - points_mm, axis=-1) if led.near else np.linalg.norm(position)
     cos_view = surface.normals[..., 2]
     reflected = 2.0 * cos_view[..., None] * surface.normals - VIEW
     angle = np.arccos(np.clip(np.einsum("hwc,hwc->hw", reflected, light), -1.0, 1.0))
@@ -162,7 +162,7 @@ def light_transport(surface: Surface, led: Led, scene: SceneConfig) -> np.ndarra
         # The background is matte; only skin carries the oil film.
         radiance = radiance + specular * surface.mask
     if surface.mirror_reflectance is not None:
-        radiance = radiance + mirror_reflection(surface, led, light, irradiance) * lit
+        radiance = radiance + mirror_reflection(surface, led, points, light, irradiance) * lit
     return radiance.astype(np.float32)
 
 
