@@ -182,8 +182,10 @@ def test_gains_recover_vignetting_and_pixel_response(config):
     truth = response / np.median(response)
     for gain in measured.gains:
         assert np.abs(smooth(gain) / smooth(truth) - 1.0).max() < 0.01
-        pixel_truth, pixel_measured = truth / cv2.GaussianBlur(truth, (0, 0), 4), gain / cv2.GaussianBlur(gain, (0, 0), 4)
-        assert np.corrcoef(pixel_truth.ravel(), pixel_measured.ravel())[0, 1] > 0.7
+        def fine(g):
+            return (g / cv2.GaussianBlur(g, (0, 0), 4)).ravel()
+
+        assert np.corrcoef(fine(truth), fine(gain))[0, 1] > 0.7
     # Flat-fielded frames are what the light model predicts, up to the LED's scale.
     corrected = flat_field(frames, measured.gains)
     clean = white_target_gains(np.clip(corrected, 0, None), lights, plane_height_mm=1.0, pixel_pitch_mm=PITCH,

@@ -70,7 +70,9 @@ def gain_stack(record: CalibrationRecord, led_numbers: list[int], shape: tuple[i
         if led is None or led.gain is None:
             continue
         if led.gain.shape != tuple(shape):
-            raise BadInput(f"LED {number}: the calibration's gain map is {led.gain.shape}, the frames are {tuple(shape)}")
+            raise BadInput(
+                f"LED {number}: the calibration's gain map is {led.gain.shape}, the frames are {tuple(shape)}"
+            )
         gains[k] = led.gain
     return gains
 

@@ -42,7 +42,9 @@ class FlatField:
     relative_intensity: np.ndarray
 
 
-def predicted_white(lights: LightSet, shape: tuple[int, int], *, plane_height_mm: float, pixel_pitch_mm: float) -> np.ndarray:
+def predicted_white(
+    lights: LightSet, shape: tuple[int, int], *, plane_height_mm: float, pixel_pitch_mm: float
+) -> np.ndarray:
     """Radiance ``(K, H, W)`` float64 of a white Lambertian plane at ``plane_height_mm``, by the light model."""
     x, y = pixel_grid_mm(shape, pixel_pitch_mm)
     points = np.stack([x.ravel(), y.ravel(), np.full(x.size, float(plane_height_mm))], axis=1)
@@ -94,7 +96,9 @@ def white_target_gains(
     numbers = led_numbers or list(range(1, len(frames) + 1))
     if ambient is not None and ambient.shape != frames.shape[1:]:
         raise BadInput(f"the ambient frame is {ambient.shape}, the LED frames {frames.shape[1:]}")
-    predicted = predicted_white(lights, frames.shape[1:], plane_height_mm=plane_height_mm, pixel_pitch_mm=pixel_pitch_mm)
+    predicted = predicted_white(
+        lights, frames.shape[1:], plane_height_mm=plane_height_mm, pixel_pitch_mm=pixel_pitch_mm
+    )
     saturation = saturation_fraction * (2**bit_depth - 1)
     floor = 0.0 if ambient is None else ambient.astype(np.float64)
     gains = np.ones(frames.shape, dtype=np.float32)

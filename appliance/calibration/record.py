@@ -93,7 +93,9 @@ def merge(earlier: CalibrationRecord | None, later: CalibrationRecord) -> Calibr
         leds[number] = LedCalibration(
             **{f.name: pick(getattr(new, f.name), getattr(old, f.name)) for f in dataclasses.fields(LedCalibration)}
         )
-    fields = {f.name: pick(getattr(later, f.name), getattr(earlier, f.name)) for f in dataclasses.fields(CalibrationRecord)}
+    fields = {
+        f.name: pick(getattr(later, f.name), getattr(earlier, f.name)) for f in dataclasses.fields(CalibrationRecord)
+    }
     return CalibrationRecord(**{**fields, "leds": dict(sorted(leds.items())), "created_utc": utc_now()})
 
 

@@ -184,7 +184,9 @@ def find_highlight(image: np.ndarray, sphere: Circle, *, what: str) -> np.ndarra
     peak_index = np.argmax(np.where(on_sphere, values, -np.inf))
     peak = float(values.flat[peak_index])
     if peak - floor < 20.0 * noise:
-        raise BadInput(f"{what}: no highlight on the sphere (brightest point {peak - floor:.0f} above its dark level)")
+        raise BadInput(
+            f"{what}: no highlight on the sphere (brightest point {peak - floor:.0f} above its dark level)"
+        )
     bright = ((values - floor > (peak - floor) / 2.0) & on_sphere).astype(np.uint8)
     _, labels = cv2.connectedComponents(bright)
     blob = (labels == labels.flat[peak_index]).astype(np.uint8)

@@ -91,7 +91,9 @@ def led_positions(placements: list[list[HighlightObservation]]) -> dict[int, Tri
     for observations in placements:
         for observation in observations:
             if observation.point_mm is None:
-                raise BadInput(f"LED {observation.led}: the highlight has no 3D point (pitch or sphere height unknown)")
+                raise BadInput(
+                    f"LED {observation.led}: the highlight has no 3D point (pitch or sphere height unknown)"
+                )
             rays.setdefault(observation.led, []).append(observation)
     positions = {}
     for led, observed in sorted(rays.items()):
@@ -102,7 +104,9 @@ def led_positions(placements: list[list[HighlightObservation]]) -> dict[int, Tri
         try:
             position, distances = closest_point_to_rays(origins, directions)
         except ValueError:
-            raise BadInput(f"LED {led}: its highlight rays are parallel; move the sphere farther between placements") from None
+            raise BadInput(
+                f"LED {led}: its highlight rays are parallel; move the sphere farther between placements"
+            ) from None
         cosines = np.clip(directions @ directions.T, -1.0, 1.0)
         positions[led] = TriangulatedLed(
             position_mm=position,

@@ -21,7 +21,15 @@ import numpy as np
 
 from appliance.calibration import flatfield, lens, sphere, triangulate
 from appliance.calibration.apply import apply_calibration
-from appliance.calibration.record import RECORD_FILE, CalibrationRecord, LedCalibration, merge, read_record, utc_now, write_record
+from appliance.calibration.record import (
+    RECORD_FILE,
+    CalibrationRecord,
+    LedCalibration,
+    merge,
+    read_record,
+    utc_now,
+    write_record,
+)
 from appliance.config import AppConfig
 from appliance.errors import BadInput
 from appliance.hardware.simulated import rig_leds
@@ -51,7 +59,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     pitch = steps.add_parser("pitch", parents=[common], help="pixel pitch and lens distortion from a checkerboard")
     pitch.add_argument("image", nargs="?", type=Path, help="image of the checkerboard on the reference plane")
-    pitch.add_argument("--square-mm", type=float, help="side of one square, mm (simulated: a tenth of the frame height)")
+    pitch.add_argument(
+        "--square-mm", type=float, help="side of one square, mm (simulated: the board fills the frame)"
+    )
     pitch.add_argument("--corners", type=parse_corners, default=(10, 7), help="inner corners, e.g. 10x7")
     pitch.add_argument("--simulate-k1", type=float, default=0.0, help="radial distortion k1 of the simulated lens")
     pitch.add_argument("--simulate-k2", type=float, default=0.0, help="radial distortion k2 of the simulated lens")
@@ -74,7 +84,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _check_inputs(args: argparse.Namespace, given: bool) -> None:
     if args.simulate == given:
-        raise BadInput("give either image input or --simulate, not both" if given else "give image input or --simulate")
+        raise BadInput("give image input or --simulate, not both" if given else "give image input or --simulate")
 
 
 def read_led_folder(folder: Path, led_count: int, bit_depth: int) -> tuple[np.ndarray, np.ndarray | None]:
@@ -136,7 +146,9 @@ def existing_record(folder: Path) -> CalibrationRecord | None:
 
 def save(folder: Path, earlier: CalibrationRecord | None, later: CalibrationRecord, summary: dict) -> int:
     if earlier is not None and earlier.image_shape and later.image_shape and earlier.image_shape != later.image_shape:
-        raise BadInput(f"the images are {later.image_shape}, the calibration in {folder} was made at {earlier.image_shape}")
+        raise BadInput(
+            f"the images are {later.image_shape}, the calibration in {folder} was made at {earlier.image_shape}"
+        )
     write_record(folder, merge(earlier, later), replace=True)
     print(json.dumps({"out": str(folder), **summary}, indent=2))
     return 0
@@ -150,8 +162,10 @@ def run_pitch(args: argparse.Namespace, config_loader) -> int:
     _check_inputs(args, args.image is not None)
     if args.simulate:
         shape = frame_shape(config)
-        square_mm = args.square_mm or round(shape[0] * config.rig.pixel_pitch_mm / 10.0, 2)
         squares = (args.corners[0] + 1, args.corners[1] + 1)
+        # The largest board that leaves a one-square white margin all round.
+        frame_mm = (shape[1] * config.rig.pixel_pitch_mm, shape[0] * config.rig.pixel_pitch_mm)
+        square_mm = args.square_mm or round(min(frame_mm[0] / (squares[0] + 2), frame_mm[1] / (squares[1] + 2)), 2)
         radiance = targets.checkerboard_radiance(
             shape, config.rig.pixel_pitch_mm, square_mm=square_mm, squares=squares,
             radial_distortion=(args.simulate_k1, args.simulate_k2),

@@ -117,7 +117,8 @@ def sensor_gain(
     """
     rows, cols = shape
     y, x = np.mgrid[0:rows, 0:cols].astype(float)
-    radial_sq = ((x - (cols - 1) / 2) ** 2 + (y - (rows - 1) / 2) ** 2) / (((cols - 1) / 2) ** 2 + ((rows - 1) / 2) ** 2)
+    half_cols, half_rows = (cols - 1) / 2, (rows - 1) / 2
+    radial_sq = ((x - half_cols) ** 2 + (y - half_rows) ** 2) / (half_cols**2 + half_rows**2)
     curvature = (1.0 - vignetting) ** -0.5 - 1.0  # makes the corner gain exactly 1 - vignetting
     gain = (1.0 + curvature * radial_sq) ** -2
     if nonuniformity > 0:
