@@ -23,11 +23,13 @@ from appliance.calibration.triangulate import led_positions
 from appliance.cli import main
 from appliance.config import AppConfig
 from appliance.errors import BadInput
-from appliance.hardware.simulated import rig_leds
+from appliance.hardware.simulated import SimulatedWorld, rig_leds
+from appliance.pipeline.evaluate import accuracy_figures
+from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct
 from appliance.processing import rig_lights
 from appliance.simulation import targets
 from appliance.simulation.render import Led, expose
-from tests.conftest import SMALL_RIG, deep_merge
+from tests.conftest import SMALL_RIG, deep_merge, render_stack
 
 SHAPE = (240, 320)
 PITCH = 0.064
@@ -383,3 +385,39 @@ def test_calibrate_command_bad_inputs(tmp_path, write_config, capsys):
     assert main([*base, "sphere", str(folder), "--radius-mm", "4", "--out", str(tmp_path / "cal")]) == 2
     assert "LED 1: no sphere found" in capsys.readouterr().err
     assert not (tmp_path / "cal").exists()
+
+
+# --- calibration pays off in the reconstruction -------------------------------------------
+
+
+def test_calibrated_led_positions_improve_the_reconstruction():
+    as_designed = AppConfig(**deep_merge(SMALL_RIG, {"simulator": {"reflectance": "lambertian"}}))
+    # The rig as built: its LEDs sit a little off the mechanical design.
+    as_built = AppConfig(**deep_merge(SMALL_RIG, {
+        "simulator": {"reflectance": "lambertian"},
+        "rig": {"leds": {"distance_mm": 39.0, "elevation_deg": 51.0, "azimuth_offset_deg": 6.0}},
+    }))
+    placements = [
+        observe_highlights(sphere_frames(as_built, rig_leds(as_built), centre), led_numbers=LED_NUMBERS,
+                           radius_mm=RADIUS_MM, pixel_pitch_mm=PITCH, centre_z_mm=centre[2])
+        for centre in PLACEMENTS
+    ]
+    record = CalibrationRecord(created_utc="x", leds={
+        n: LedCalibration(n, position_mm=found.position_mm) for n, found in led_positions(placements).items()
+    })
+    world = SimulatedWorld.from_config(as_built)
+    ambient, frames = render_stack(world)
+    truth = world.ground_truth()
+    settings = ReconstructionSettings(nominal_height_mm=float(np.median(truth["depth"][truth["mask"]])))
+
+    def mean_error_deg(lights) -> float:
+        result = reconstruct(frames, lights, bit_depth=world.bit_depth, ambient=ambient, pixel_pitch_mm=PITCH,
+                             settings=settings)
+        return accuracy_figures(result.normals, result.depth, result.mask, truth)["mean_angular_error_deg"]
+
+    designed = rig_lights(as_designed, LED_NUMBERS)
+    uncalibrated = mean_error_deg(designed)
+    calibrated = mean_error_deg(apply_calibration(designed, LED_NUMBERS, record))
+    # Measured: about 5.9 degrees with the design's positions, 0.93 calibrated, 0.89 with
+    # the true positions.
+    assert calibrated < min(1.2, uncalibrated / 3), (uncalibrated, calibrated)
