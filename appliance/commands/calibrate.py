@@ -14,6 +14,7 @@ optionally ``ambient.png`` (every LED off). A sphere folder also holds ``placeme
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -213,12 +214,14 @@ def run_sphere(args: argparse.Namespace, config_loader) -> int:
     pitch = earlier.pixel_pitch_mm if earlier and earlier.pixel_pitch_mm else config.rig.pixel_pitch_mm
     led_numbers = list(range(1, config.rig.leds.count + 1))
     if args.simulate:
-        radius_mm = args.radius_mm or round(frame_shape(config)[0] * pitch / 5.0, 2)
+        # The world is rendered as it is (the configured pitch), measured as calibrated.
+        true_pitch = config.rig.pixel_pitch_mm
+        radius_mm = args.radius_mm or round(frame_shape(config)[0] * true_pitch / 5.0, 2)
         leds, take = rig_leds(config), simulated_camera(config)
         gain = config.simulator.exposure_gain
         captures = []
         for centre in simulated_placements(config, radius_mm):
-            surface = targets.mirror_sphere(frame_shape(config), pitch, centre_mm=centre, radius_mm=radius_mm)
+            surface = targets.mirror_sphere(frame_shape(config), true_pitch, centre_mm=centre, radius_mm=radius_mm)
             frames = [take(gain * targets.target_radiance(surface, led, config.simulator)) for led in leds]
             captures.append((f"placement at z = {centre[2]:.1f} mm", np.stack(frames), None, centre[2]))
     else:
@@ -271,12 +274,15 @@ def run_white(args: argparse.Namespace, config_loader) -> int:
     earlier = existing_record(folder)
     pitch = earlier.pixel_pitch_mm if earlier and earlier.pixel_pitch_mm else config.rig.pixel_pitch_mm
     led_numbers = list(range(1, config.rig.leds.count + 1))
-    lights = rig_lights(config, led_numbers)
+    designed = rig_lights(config, led_numbers)
+    lights = designed
     if earlier is not None:
-        lights = apply_calibration(lights, led_numbers, earlier)
+        # The sphere step's geometry, but the designed intensities: this step measures them.
+        calibrated = apply_calibration(designed, led_numbers, earlier)
+        lights = dataclasses.replace(calibrated, intensities=designed.intensities)
     if args.simulate:
         shape = frame_shape(config)
-        plane = targets.white_plane(shape, pitch, height_mm=args.height_mm)
+        plane = targets.white_plane(shape, config.rig.pixel_pitch_mm, height_mm=args.height_mm)
         response = targets.sensor_gain(shape, vignetting=args.simulate_vignetting)
         radiance = np.stack([targets.target_radiance(plane, led, config.simulator, sensor_gain=response)
                              for led in rig_leds(config)])

@@ -1,4 +1,5 @@
-"""A rendered fingertip with known ground truth: geometry, reflectance, shadows, sensor.
+"""A rendered fingertip with known ground truth, and the calibration targets of the rig.
 
-Pure functions of numpy arrays; the simulated hardware backend wraps them.
+Geometry, reflectance, shadows, sensor: pure functions of numpy arrays; the simulated
+hardware backend wraps them.
 """
