@@ -12,4 +12,5 @@ COMMAND_MODULES = (
     "leds",
     "compare_models",
     "cameras",
+    "calibrate",
 )
