@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 
 from appliance import __version__
+from appliance.calibration.apply import apply_calibration, calibrated_pitch_mm, gain_stack, undistort_frames
+from appliance.calibration.record import CalibrationRecord, read_record_if_present
 from appliance.capture.sequencer import CapturedFrames
 from appliance.config import AppConfig, PipelineConfig
 from appliance.pipeline.evaluate import accuracy_figures
@@ -20,6 +22,9 @@ from appliance.pipeline.lights import LightSet
 from appliance.pipeline.reconstruct import Reconstruction, ReconstructionSettings, reconstruct
 from appliance.storage.capture_folder import CaptureData, write_truth
 from appliance.storage.results import write_results
+
+# The installed calibration's folder inside the state directory.
+CALIBRATION_FOLDER = "calibration"
 
 
 def rig_lights(config: AppConfig, led_numbers: list[int]) -> LightSet:
@@ -37,16 +42,31 @@ def rig_lights(config: AppConfig, led_numbers: list[int]) -> LightSet:
     )
 
 
-def capture_data(captured: CapturedFrames, config: AppConfig) -> CaptureData:
+def installed_calibration(config: AppConfig) -> CalibrationRecord | None:
+    """The calibration record in the state directory (``calibration/``), if one is installed."""
+    return read_record_if_present(Path(config.store.path) / CALIBRATION_FOLDER)
+
+
+def capture_data(
+    captured: CapturedFrames, config: AppConfig, calibration: CalibrationRecord | None = None
+) -> CaptureData:
+    """The capture as the pipeline sees it: the design's LED geometry and pitch, or the
+    calibrated ones where a calibration is given."""
     truth = captured.ground_truth
+    lights = rig_lights(config, captured.leds)
+    pitch = config.rig.pixel_pitch_mm
+    if calibration is not None:
+        lights = apply_calibration(lights, captured.leds, calibration)
+        pitch = calibrated_pitch_mm(pitch, calibration)
     return CaptureData(
         frames=captured.frames,
-        lights=rig_lights(config, captured.leds),
+        lights=lights,
         bit_depth=captured.bit_depth,
         led_numbers=captured.leds,
         ambient=captured.ambient,
         ambient_after=captured.ambient_after,
-        pixel_pitch_mm=config.rig.pixel_pitch_mm,
+        pixel_pitch_mm=pitch,
+        calibration=calibration,
         truth={k: truth[k] for k in ("normals", "depth", "mask")} if truth else None,
         metadata={
             "timings_s": captured.timings_s,
@@ -70,13 +90,25 @@ def reconstruction_settings(pipeline: PipelineConfig) -> ReconstructionSettings:
 
 
 def run_pipeline(data: CaptureData, settings: ReconstructionSettings) -> Reconstruction:
+    """Reconstruct a capture, flat-fielded and undistorted by its calibration if it has one.
+
+    Gain maps were measured on the sensor's grid, so they are undistorted with the frames;
+    the pipeline divides by them after judging saturation on the raw values.
+    """
+    frames, ambient, gains = data.frames, data.ambient, None
+    if data.calibration is not None:
+        gains = undistort_frames(gain_stack(data.calibration, data.led_numbers, frames.shape[1:]), data.calibration)
+        frames = undistort_frames(frames, data.calibration)
+        if ambient is not None:
+            ambient = undistort_frames(ambient[None], data.calibration)[0]
     result = reconstruct(
-        data.frames,
+        frames,
         data.lights,
         bit_depth=data.bit_depth,
-        ambient=data.ambient,
+        ambient=ambient,
         pixel_pitch_mm=data.pixel_pitch_mm,
         mask=data.mask,
+        gains=gains,
         settings=settings,
     )
     if data.truth and "normals" in data.truth and "mask" in data.truth:

@@ -257,3 +257,8 @@ def read_record(folder: Path) -> CalibrationRecord:
         reprojection_rms_px=rms,
         leds=dict(sorted(leds.items())),
     )
+
+
+def read_record_if_present(folder: Path) -> CalibrationRecord | None:
+    """The record in ``folder``, or ``None`` where none has been written."""
+    return read_record(folder) if (Path(folder) / RECORD_FILE).is_file() else None

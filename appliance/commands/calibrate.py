@@ -23,18 +23,17 @@ import numpy as np
 from appliance.calibration import flatfield, lens, sphere, triangulate
 from appliance.calibration.apply import apply_calibration
 from appliance.calibration.record import (
-    RECORD_FILE,
     CalibrationRecord,
     LedCalibration,
     merge,
-    read_record,
+    read_record_if_present,
     utc_now,
     write_record,
 )
 from appliance.config import AppConfig
 from appliance.errors import BadInput
 from appliance.hardware.simulated import rig_leds
-from appliance.processing import rig_lights
+from appliance.processing import CALIBRATION_FOLDER, rig_lights
 from appliance.simulation import targets
 from appliance.simulation.render import expose
 from appliance.storage.capture_folder import read_image
@@ -138,11 +137,7 @@ def frame_shape(config: AppConfig) -> tuple[int, int]:
 
 
 def output_folder(args: argparse.Namespace, config: AppConfig) -> Path:
-    return args.out if args.out is not None else Path(config.store.path) / "calibration"
-
-
-def existing_record(folder: Path) -> CalibrationRecord | None:
-    return read_record(folder) if (folder / RECORD_FILE).is_file() else None
+    return args.out if args.out is not None else Path(config.store.path) / CALIBRATION_FOLDER
 
 
 def save(folder: Path, earlier: CalibrationRecord | None, later: CalibrationRecord, summary: dict) -> int:
@@ -192,7 +187,7 @@ def run_pitch(args: argparse.Namespace, config_loader) -> int:
         "distortion_k1_k2": measured.distortion[:2].tolist(),
         "reprojection_rms_px": measured.reprojection_rms_px,
     }
-    return save(folder, existing_record(folder), record, summary)
+    return save(folder, read_record_if_present(folder), record, summary)
 
 
 def simulated_placements(config: AppConfig, radius_mm: float) -> list[tuple[float, float, float]]:
@@ -210,7 +205,7 @@ def run_sphere(args: argparse.Namespace, config_loader) -> int:
     config = config_loader()
     _check_inputs(args, bool(args.folders))
     folder = output_folder(args, config)
-    earlier = existing_record(folder)
+    earlier = read_record_if_present(folder)
     pitch = earlier.pixel_pitch_mm if earlier and earlier.pixel_pitch_mm else config.rig.pixel_pitch_mm
     led_numbers = list(range(1, config.rig.leds.count + 1))
     if args.simulate:
@@ -271,7 +266,7 @@ def run_white(args: argparse.Namespace, config_loader) -> int:
     config = config_loader()
     _check_inputs(args, args.folder is not None)
     folder = output_folder(args, config)
-    earlier = existing_record(folder)
+    earlier = read_record_if_present(folder)
     pitch = earlier.pixel_pitch_mm if earlier and earlier.pixel_pitch_mm else config.rig.pixel_pitch_mm
     led_numbers = list(range(1, config.rig.leds.count + 1))
     designed = rig_lights(config, led_numbers)

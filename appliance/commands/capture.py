@@ -8,7 +8,7 @@ from pathlib import Path
 from appliance.capture.sequencer import run_capture
 from appliance.commands.options import parse_led_list
 from appliance.hardware.registry import build_rig
-from appliance.processing import capture_data
+from appliance.processing import capture_data, installed_calibration
 from appliance.storage.atomic import atomic_folder
 from appliance.storage.capture_folder import write_capture_folder
 
@@ -36,7 +36,7 @@ def run(args: argparse.Namespace, config_loader) -> int:
             led_positions_mm=config.rig.leds.positions_mm(),
             settings=config.capture,
         )
-    data = capture_data(captured, config)
+    data = capture_data(captured, config, installed_calibration(config))
     with atomic_folder(args.out) as folder:
         write_capture_folder(folder, data, extra=data.metadata)
     print(f"captured {len(led_numbers)} LED frames into {args.out} in {captured.timings_s['total']:.2f} s")

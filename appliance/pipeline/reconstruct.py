@@ -254,6 +254,7 @@ def reconstruct(
     ambient: np.ndarray | None = None,
     pixel_pitch_mm: float | None = None,
     mask: np.ndarray | None = None,
+    gains: np.ndarray | None = None,
     settings: ReconstructionSettings = ReconstructionSettings(),
 ) -> Reconstruction:
     """Reconstruct the finger from raw frames.
@@ -271,13 +272,16 @@ def reconstruct(
         Near lights need it.
     mask : (H, W) bool, optional
         Finger mask; segmented from the frames when absent.
+    gains : (K, H, W) float, optional
+        Flat-field gain of each LED (calibration): the ambient-subtracted frames are
+        divided by it, after saturation has been judged on the raw values.
     """
     # Our BLAS calls are tiny (3-column products, short dot products); OpenBLAS's worker
     # threads only spin against the web server and the camera thread on a 2-core board,
     # making a 550k-element dot product 30 times slower than on one thread.
     with threadpool_limits(limits=1, user_api="blas"):
         return _reconstruct(frames, lights, bit_depth=bit_depth, ambient=ambient,
-                            pixel_pitch_mm=pixel_pitch_mm, mask=mask, settings=settings)
+                            pixel_pitch_mm=pixel_pitch_mm, mask=mask, gains=gains, settings=settings)
 
 
 def _reconstruct(
@@ -288,6 +292,7 @@ def _reconstruct(
     ambient: np.ndarray | None,
     pixel_pitch_mm: float | None,
     mask: np.ndarray | None,
+    gains: np.ndarray | None,
     settings: ReconstructionSettings,
 ) -> Reconstruction:
     timings: dict[str, float] = {}
@@ -303,6 +308,10 @@ def _reconstruct(
     check_frames(raw, None if ambient is None else ambient_frame, saturation_level)
     lit = np.clip(raw - ambient_frame, 0.0, None)
     saturated = raw >= saturation_level
+    if gains is not None:
+        if gains.shape != raw.shape or not np.all(gains > 0):
+            raise BadInput(f"gain maps must be positive and shaped like the frames {raw.shape}, got {gains.shape}")
+        lit /= gains
     shape = raw.shape[1:]
     if mask is None:
         mask = segment_finger(lit)

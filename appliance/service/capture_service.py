@@ -17,7 +17,13 @@ from appliance.capture.sequencer import run_capture
 from appliance.config import AppConfig
 from appliance.errors import ApplianceError, BadInput, Cancelled, QueueFull, RigBusy
 from appliance.hardware.interfaces import Camera, LedController
-from appliance.processing import capture_data, reconstruction_settings, run_pipeline, write_result_folder
+from appliance.processing import (
+    capture_data,
+    installed_calibration,
+    reconstruction_settings,
+    run_pipeline,
+    write_result_folder,
+)
 from appliance.service.jobs import FINAL_STATES, CaptureRequest, Job, utc_now
 from appliance.storage.capture_folder import write_capture_folder
 from appliance.storage.store import CaptureStore, new_capture_id
@@ -169,7 +175,7 @@ class CaptureService:
             job.timings_s["capture"] = captured.timings_s["total"]
             self.last_capture_timings_s = captured.timings_s
             self.rig_state = "processing"
-            data = capture_data(captured, self.config)
+            data = capture_data(captured, self.config, installed_calibration(self.config))
             settings = reconstruction_settings(self.config.pipeline)
             result = run_pipeline(data, settings)
             job.timings_s.update({f"pipeline_{k}": v for k, v in result.timings_s.items()})

@@ -15,6 +15,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from appliance.calibration.record import CalibrationRecord, read_record, write_record
 from appliance.errors import BadInput
 from appliance.pipeline.lights import LightSet
 
@@ -39,6 +40,7 @@ class CaptureData:
     pixel_pitch_mm: float | None = None
     mask: np.ndarray | None = None
     truth: dict[str, np.ndarray] | None = None
+    calibration: CalibrationRecord | None = None
     metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def select_leds(self, led_numbers: list[int]) -> "CaptureData":
@@ -188,6 +190,9 @@ def read_capture_folder(folder: Path) -> CaptureData:
             extra_images[key] = image
     _check_bit_depth(frames, bit_depth, names)
     truth = read_truth(folder / "truth") if (folder / "truth").is_dir() else None
+    calibration = None
+    if meta.get("calibration"):
+        calibration = read_record(folder / _safe_name(folder, meta["calibration"], what="calibration"))
     return CaptureData(
         frames=frames,
         lights=LightSet(np.array(vectors), np.array(near), np.array(intensities), np.array(anisotropy)),
@@ -197,6 +202,7 @@ def read_capture_folder(folder: Path) -> CaptureData:
         ambient_after=extra_images.get("ambient_after"),
         pixel_pitch_mm=pitch,
         truth=truth,
+        calibration=calibration,
         metadata=meta,
     )
 
@@ -260,6 +266,10 @@ def write_capture_folder(folder: Path, data: CaptureData, *, extra: dict[str, An
     if data.ambient_after is not None:
         meta["ambient_after"] = save("ambient_after.png", data.ambient_after)
     meta.update(extra or {})
+    if data.calibration is not None:
+        # A copy, so the capture folder reconstructs alone, with the gains it was taken with.
+        write_record(folder / "calibration", data.calibration)
+        meta["calibration"] = "calibration/"
     if data.truth:
         write_truth(folder / "truth", data.truth)
     (folder / "capture.json").write_text(json.dumps(meta, indent=2), encoding="utf-8")
