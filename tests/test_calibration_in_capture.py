@@ -1,6 +1,5 @@
 """An installed calibration reaches the capture folder and the pipeline."""
 
-
 import numpy as np
 
 from appliance.calibration.record import CalibrationRecord, LedCalibration, write_record
