@@ -51,7 +51,7 @@ def segment_finger(lit: np.ndarray, *, rim_px: int = 3, min_area_fraction: float
         When nothing bright enough and large enough is in view.
     """
     brightness = np.max(lit, axis=0).astype(np.float32)
-    top = float(np.percentile(brightness, 99.5))
+    top = float(np.percentile(brightness[::2, ::2], 99.5))  # a quarter of the pixels fixes the scale
     if top <= 0:
         raise FingerNotDetected("the frames are dark: no finger in view")
     scaled = np.clip(brightness / top * 255.0, 0, 255).astype(np.uint8)

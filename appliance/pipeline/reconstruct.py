@@ -87,13 +87,18 @@ def check_frames(frames: np.ndarray, ambient: np.ndarray | None, saturation_leve
         raise BadInput(f"frames must be a (K, H, W) stack, got shape {frames.shape}")
     if ambient is not None and ambient.shape != frames.shape[1:]:
         raise BadInput(f"ambient frame is {ambient.shape}, LED frames are {frames.shape[1:]}")
-    floor = ambient if ambient is not None else 0.0
+    # Every fourth row and column: these are whole-frame verdicts, and a sixteenth of the
+    # pixels decides them as well as all of them.
+    floor = ambient[::4, ::4] if ambient is not None else 0.0
     for k, frame in enumerate(frames, start=1):
         if not np.isfinite(frame).all():
             raise BadInput(f"frame {k} contains NaN or infinite values")
-        if np.percentile(frame - floor, 99) <= 0:
+        sample = frame[::4, ::4]
+        # Lit means clearly above the ambient's shot and read noise, not just above it.
+        margin = 5.0 * np.sqrt(np.abs(floor) + 4.0) + 0.01 * saturation_level
+        if np.mean(sample > floor + margin) < 0.01:
             raise BadInput(f"frame {k} is dark: no light above ambient")
-        if np.mean(frame >= saturation_level) > 0.5:
+        if np.mean(sample >= saturation_level) > 0.5:
             raise BadInput(f"frame {k} is saturated over more than half of the image")
 
 
