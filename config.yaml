@@ -6,11 +6,23 @@
 api:
   host: 127.0.0.1          # loopback only by default
   port: 8321
+  unix_socket: null        # a path serves on a unix socket instead of host:port
   queue_size: 4            # captures that may wait behind the running one
+  keys_file: api-keys.json # hashed API keys, managed with `appliance keys`; none means loopback only
+  max_body_bytes: 67108864 # largest request body (a calibration with gain maps)
 
 store:
   path: captures           # state directory (relative paths are relative to the working directory)
   keep_captures: 200
+  max_bytes: 2147483648    # oldest captures go while the store is bigger
+  max_age_hours: 24        # fingerprints are biometric data: keep them no longer than needed
+  min_free_bytes: 67108864 # a capture fails with storage_full rather than fill the disk
+  encryption_key_file: null  # 32-byte key file: encrypt every stored file with AES-256-GCM
+
+daemon:
+  stop_timeout_s: 10       # SIGTERM: longest wait for the running capture
+  hardware_stall_s: 60     # no watchdog ping once the hardware thread is stuck this long
+  retention_interval_s: 60
 
 rig:
   pixel_pitch_mm: 0.04     # pixel size on the reference plane z = 0

@@ -30,14 +30,43 @@ class Section(BaseModel):
 
 
 class ApiConfig(Section):
-    host: str = Field("127.0.0.1", description="Address to bind; loopback by default.")
+    host: str = Field("127.0.0.1", description="Address to bind; loopback by default. Any other needs API keys.")
     port: int = Field(8321, ge=1, le=65535, description="TCP port.")
+    unix_socket: Path | None = Field(None, description="Serve on this unix socket instead of host and port.")
     queue_size: int = Field(4, ge=1, le=64, description="Captures that may wait behind the running one.")
+    keys_file: Path = Field(
+        Path("api-keys.json"), description="Hashed API keys (see `appliance keys`); absent or empty means no auth."
+    )
+    max_body_bytes: int = Field(
+        64 * 1024 * 1024, ge=1024, description="Largest request body accepted (a calibration with gain maps)."
+    )
 
 
 class StoreConfig(Section):
-    path: Path = Field(Path("captures"), description="State directory holding every capture.")
+    path: Path = Field(Path("captures"), description="State directory holding every capture and the calibration.")
     keep_captures: int = Field(200, ge=1, description="Oldest captures beyond this count are deleted.")
+    max_bytes: int = Field(
+        2 * 1024**3, ge=1024**2, description="Oldest captures are deleted while the store is bigger than this."
+    )
+    max_age_hours: float = Field(
+        24.0, gt=0, description="Captures older than this are deleted: biometric data is kept no longer than needed."
+    )
+    min_free_bytes: int = Field(
+        64 * 1024**2, ge=0, description="A capture fails with storage_full rather than fill the disk below this."
+    )
+    encryption_key_file: Path | None = Field(
+        None, description="32-byte AES-256-GCM key (raw or hex); when set, every stored file is encrypted."
+    )
+
+
+class DaemonConfig(Section):
+    stop_timeout_s: float = Field(
+        10.0, gt=0, le=300, description="On SIGTERM, longest wait for the running capture; keep below TimeoutStopSec."
+    )
+    hardware_stall_s: float = Field(
+        60.0, gt=1, description="The hardware thread counts as stuck (no watchdog ping) after this long in one step."
+    )
+    retention_interval_s: float = Field(60.0, gt=0, description="How often retention runs while idle.")
 
 
 class LedRingConfig(Section):
@@ -139,6 +168,7 @@ class AppConfig(BaseSettings):
 
     api: ApiConfig = ApiConfig()
     store: StoreConfig = StoreConfig()
+    daemon: DaemonConfig = DaemonConfig()
     rig: RigConfig = RigConfig()
     simulator: SceneConfig = SceneConfig()
     leds: LedsConfig = SimulatedLedsConfig()

@@ -107,3 +107,44 @@ class Cancelled(ApplianceError):
     problem_type = "cancelled"
     title = "Capture cancelled"
     status = 409
+
+
+class Unauthorized(ApplianceError):
+    """No API key, or one that matches no stored key."""
+
+    problem_type = "unauthorized"
+    title = "API key missing or not valid"
+    status = 401
+
+
+class Forbidden(ApplianceError):
+    """A valid key whose role does not allow the request (a reader asking to capture)."""
+
+    problem_type = "forbidden"
+    title = "The API key's role does not allow this"
+    status = 403
+
+
+class PayloadTooLarge(ApplianceError):
+    problem_type = "payload_too_large"
+    title = "Request body too large"
+    status = 413
+
+
+class InvalidCalibration(BadInput):
+    problem_type = "invalid_calibration"
+    title = "Invalid calibration"
+    status = 422
+
+
+class ExposureUnsupported(BadInput):
+    problem_type = "exposure_unsupported"
+    title = "The camera has no exposure control"
+
+
+class HardwareThreadDead(ApplianceError):
+    """The thread that owns the hardware stopped or is stuck; systemd's watchdog will act."""
+
+    problem_type = "hardware_thread_dead"
+    title = "Hardware thread not running"
+    status = 503

@@ -39,7 +39,7 @@ def test_status_names_backends_and_versions(service):
     body = service.get("/v1/status").json()
     assert body["backends"] == {"leds": "simulated", "camera": "simulated"}
     assert body["rig"] in ("idle", "capturing", "processing")
-    assert body["version"]
+    assert body["versions"]["appliance"]
 
 
 def test_depth_downloads_in_three_formats(service, finished_capture):

@@ -18,9 +18,11 @@ PROBLEM_MEDIA_TYPE = "application/problem+json"
 PROBLEM_BASE = "https://fingerprint-appliance.invalid/problems/"
 
 
-def problem(status: int, problem_type: str, title: str, detail: str, **extra: Any) -> JSONResponse:
+def problem(
+    status: int, problem_type: str, title: str, detail: str, *, headers: dict[str, str] | None = None, **extra: Any
+) -> JSONResponse:
     body = {"type": PROBLEM_BASE + problem_type, "title": title, "status": status, "detail": detail, **extra}
-    return JSONResponse(body, status_code=status, media_type=PROBLEM_MEDIA_TYPE)
+    return JSONResponse(body, status_code=status, media_type=PROBLEM_MEDIA_TYPE, headers=headers)
 
 
 def _describe_validation(errors: list[dict[str, Any]]) -> str:
@@ -34,7 +36,8 @@ def _describe_validation(errors: list[dict[str, Any]]) -> str:
 def install_problem_handlers(app: FastAPI) -> None:
     @app.exception_handler(ApplianceError)
     async def appliance_error(request: Request, exc: ApplianceError) -> JSONResponse:
-        return problem(exc.status, exc.problem_type, exc.title, exc.detail)
+        headers = {"WWW-Authenticate": 'APIKey header="X-API-Key"'} if exc.status == 401 else None
+        return problem(exc.status, exc.problem_type, exc.title, exc.detail, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -43,7 +46,7 @@ def install_problem_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-        kind = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
+        kind = {404: "not_found", 405: "method_not_allowed", 413: "payload_too_large"}.get(exc.status_code, "http_error")
         return problem(exc.status_code, kind, str(exc.detail), f"{request.method} {request.url.path}: {exc.detail}")
 
     @app.exception_handler(Exception)

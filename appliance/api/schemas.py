@@ -6,6 +6,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
 
 class CaptureBody(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -13,11 +15,14 @@ class CaptureBody(BaseModel):
     leds: list[int] | None = Field(
         None, min_length=3, max_length=32, description="LEDs to use, numbered from 1; default all."
     )
+    exposure_us: float | None = Field(
+        None, ge=10, le=10_000_000, description="Exposure for this capture, µs; default the configured one."
+    )
     label: str | None = Field(None, max_length=200, description="Free text stored with the capture.")
 
 
 class Problem(BaseModel):
-    """RFC 9457 problem details."""
+    """RFC 9457 problem details; ``type`` ends in a stable name such as ``finger_not_detected``."""
 
     type: str
     title: str
@@ -25,22 +30,42 @@ class Problem(BaseModel):
     detail: str
 
 
+class CaptureError(BaseModel):
+    type: str = Field(description="Stable problem type, e.g. finger_not_detected, controller_timeout.")
+    title: str
+    detail: str
+
+
 class CaptureJob(BaseModel):
     id: str
-    state: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    state: JobState
     label: str | None = None
     leds: list[int] | None = None
+    exposure_us: float | None = None
     created: str
     started: str | None = None
     finished: str | None = None
     timings_s: dict[str, float] = {}
-    error: dict[str, Any] | None = None
+    error: CaptureError | None = None
     figures: dict[str, Any] = {}
     url: str
 
 
+class CapturePage(BaseModel):
+    items: list[CaptureJob]
+    next: str | None = Field(description="URL of the next (older) page; null on the last page.")
+
+
+class StoreStatus(BaseModel):
+    captures: int
+    bytes: int
+    encrypted: bool
+    removed_leftovers: list[str] = Field(description="Leftovers of interrupted writes removed at start-up.")
+    retention: dict[str, float]
+
+
 class Status(BaseModel):
-    rig: str
+    rig: Literal["starting", "idle", "capturing", "processing", "fault", "stopped"]
     fault: dict[str, Any] | None
     queue: dict[str, int]
     current_capture: str | None
@@ -48,9 +73,53 @@ class Status(BaseModel):
     controller: dict[str, Any]
     camera: dict[str, Any]
     last_capture_timings_s: dict[str, float]
-    store: dict[str, Any]
-    version: str
+    calibration_age_s: float | None = Field(description="Seconds since the calibration was installed; null if none.")
+    store: StoreStatus
+    versions: dict[str, str]
     uptime_s: float
 
 
-PROBLEM_RESPONSE = {"model": Problem, "content": {"application/problem+json": {}}}
+class Health(BaseModel):
+    status: Literal["ok", "fault"] = Field(description="fault: the rig has a fault (the daemon keeps retrying).")
+    hardware_thread: Literal["alive"]
+
+
+class CalibrationBody(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    document: dict[str, Any] = Field(description="The calibration document; needs an integer 'version'.")
+    gain_maps: dict[str, str] = Field(
+        {}, max_length=64,
+        description="Flat-field gain maps by name, each a base64 .npy float array of the camera's shape.",
+    )
+
+
+class Calibration(BaseModel):
+    document: dict[str, Any]
+    installed: str
+    age_s: float
+    gain_maps: list[str]
+
+
+def problem_response(description: str) -> dict[str, Any]:
+    return {"model": Problem, "description": description, "content": {"application/problem+json": {}}}
+
+
+PROBLEMS = {
+    400: "Bad input, e.g. an LED the ring does not have",
+    401: "API key missing or not valid",
+    403: "The key's role does not allow this",
+    404: "No such capture or file",
+    409: "The rig cannot do this now (fault, busy, already finished)",
+    413: "Request body too large",
+    422: "Malformed request",
+    429: "The capture queue is full",
+    500: "Internal error",
+    503: "The service is stopping",
+    507: "Storage full",
+}
+
+
+def problems(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` entries for the given error codes."""
+    return {code: problem_response(PROBLEMS[code]) for code in codes}

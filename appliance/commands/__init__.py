@@ -6,6 +6,7 @@ Each module defines ``register(subparsers)``, which adds its parser and sets
 
 COMMAND_MODULES = (
     "serve",
+    "keys",
     "capture",
     "reconstruct",
 )

@@ -1,15 +1,28 @@
-"""``appliance serve``: the daemon (REST API plus the hardware thread)."""
+"""``appliance serve``: the daemon (REST API plus the hardware thread).
+
+Refuses to serve without API keys anywhere but loopback or a unix socket (exit code 2,
+like every configuration error, so systemd does not restart it in a loop).
+"""
 
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import logging
 
 import uvicorn
 
 from appliance.api.app import create_app
+from appliance.api.auth import Authenticator
+from appliance.api.server import ApplianceServer
+from appliance.config import AppConfig
+from appliance.errors import ConfigError
 from appliance.hardware.registry import build_rig
-from appliance.service.capture_service import CaptureService
+from appliance.service.capture_service import CaptureService, retention_of
+from appliance.service.keys import KeyRing
+from appliance.service.sd_notify import Notifier
+from appliance.storage.calibration import CalibrationStore
+from appliance.storage.encryption import FileCipher, read_key
 from appliance.storage.store import CaptureStore
 
 log = logging.getLogger("appliance.serve")
@@ -22,19 +35,61 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name could resolve to anything
+
+
+def uvicorn_config(app, config: AppConfig, host: str, port: int) -> uvicorn.Config:
+    where = {"uds": str(config.api.unix_socket)} if config.api.unix_socket else {"host": host, "port": port}
+    return uvicorn.Config(
+        app, **where, log_config=None, access_log=False,  # RequestLog logs each request, without secrets
+        timeout_graceful_shutdown=max(1.0, config.daemon.stop_timeout_s / 2),
+    )
+
+
+def build_store(config: AppConfig) -> CaptureStore:
+    key_file = config.store.encryption_key_file
+    cipher = FileCipher(read_key(key_file)) if key_file else None
+    return CaptureStore(config.store.path, retention=retention_of(config), cipher=cipher)
+
+
 def run(args: argparse.Namespace, config_loader) -> int:
     config = config_loader()
     host = args.host or config.api.host
     port = args.port if args.port is not None else config.api.port
-    store = CaptureStore(config.store.path, keep_captures=config.store.keep_captures)
+    local = config.api.unix_socket is not None or is_loopback(host)
+    keyring = KeyRing(config.api.keys_file)
+    if not keyring.enabled:
+        if not local:
+            raise ConfigError(
+                f"refusing to serve on {host} without API keys: add one with `appliance keys add` "
+                f"(file {config.api.keys_file}) or bind to loopback or a unix socket"
+            )
+        log.warning("no API keys in %s: serving WITHOUT authentication, on loopback only", config.api.keys_file)
+    store = build_store(config)
+    if store.removed_leftovers:
+        log.warning("removed %d leftovers of interrupted writes: %s", len(store.removed_leftovers),
+                    ", ".join(store.removed_leftovers))
     leds, camera = build_rig(config)
-    service = CaptureService(config, leds, camera, store)
-    app = create_app(service)
+    service = CaptureService(config, leds, camera, store, CalibrationStore(config.store.path))
+    app = create_app(service, Authenticator(keyring, require_keys=not local))
+    server = ApplianceServer(
+        uvicorn_config(app, config, host, port), service=service, keyring=keyring, notifier=Notifier(),
+        load_config=config_loader,
+    )
     service.start()
-    log.info("serving on http://%s:%d with LEDs %s and camera %s; store %s",
-             host, port, config.leds.backend, config.camera.backend, store.root)
+    where = config.api.unix_socket or f"http://{host}:{port}"
+    log.info("serving on %s with LEDs %s and camera %s; store %s%s", where, config.leds.backend,
+             config.camera.backend, store.root, " (encrypted)" if store.cipher else "")
     try:
-        uvicorn.run(app, host=host, port=port, log_level="info")
+        server.run()
     finally:
-        service.stop()
+        if not service.stop():
+            log.error("the hardware thread did not stop within %.0f s", config.daemon.stop_timeout_s)
+    log.info("stopped")
     return 0

@@ -6,7 +6,9 @@ numpy solve on the event loop.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import platform
 import queue
 import threading
 import time
@@ -15,12 +17,14 @@ from typing import Any
 from appliance import __version__
 from appliance.capture.sequencer import run_capture
 from appliance.config import AppConfig
-from appliance.errors import ApplianceError, BadInput, Cancelled, QueueFull, RigBusy
+from appliance.errors import ApplianceError, BadInput, Cancelled, ExposureUnsupported, NotFound, QueueFull, RigBusy
 from appliance.hardware.interfaces import Camera, LedController
 from appliance.processing import capture_data, reconstruction_settings, run_pipeline, write_result_folder
 from appliance.service.jobs import FINAL_STATES, CaptureRequest, Job, utc_now
+from appliance.service.metrics import Counter, Gauge, Histogram, Registry, numeric_items
+from appliance.storage.calibration import CalibrationStore
 from appliance.storage.capture_folder import write_capture_folder
-from appliance.storage.store import CaptureStore, new_capture_id
+from appliance.storage.store import CaptureStore, Retention, check_capture_id, new_capture_id
 
 log = logging.getLogger(__name__)
 
@@ -28,13 +32,30 @@ log = logging.getLogger(__name__)
 RECENT_JOBS = 256
 
 
+def retention_of(config: AppConfig) -> Retention:
+    store = config.store
+    return Retention(keep_captures=store.keep_captures, max_bytes=store.max_bytes,
+                     max_age_hours=store.max_age_hours, min_free_bytes=store.min_free_bytes)
+
+
 class CaptureService:
-    def __init__(self, config: AppConfig, leds: LedController, camera: Camera, store: CaptureStore) -> None:
+    def __init__(
+        self,
+        config: AppConfig,
+        leds: LedController,
+        camera: Camera,
+        store: CaptureStore,
+        calibration: CalibrationStore,
+    ) -> None:
         self.config = config
         self.leds = leds
         self.camera = camera
         self.store = store
+        self.calibration = calibration
         self.started_monotonic = time.monotonic()
+        self.heartbeat_s = time.monotonic()
+        self.probed = threading.Event()
+        self._next_retention_s = 0.0
         self._queue: queue.Queue[Job | None] = queue.Queue(maxsize=config.api.queue_size)
         self._jobs: dict[str, Job] = {}
         self._lock = threading.Lock()
@@ -44,26 +65,79 @@ class CaptureService:
         self.fault: dict[str, Any] | None = None
         self.current: Job | None = None
         self.last_capture_timings_s: dict[str, float] = {}
+        self.metrics = Registry()
+        self._build_metrics()
+
+    def _build_metrics(self) -> None:
+        m = self.metrics
+        self.captures_total = m.add(Counter(
+            "appliance_captures_total", "Captures by outcome (succeeded, failed, cancelled).", ("outcome",)))
+        self.failures_total = m.add(Counter(
+            "appliance_capture_failures_total", "Failed captures by problem type.", ("type",)))
+        self.stage_seconds = m.add(Histogram(
+            "appliance_stage_duration_seconds", "Duration of each stage of a capture.", ("stage",)))
+        m.add(Gauge("appliance_controller_counter", "Numeric entries of the LED controller's status (errors).",
+                    ("name",), lambda: numeric_items(self.leds.status())))
+        m.add(Gauge("appliance_rig_state", "1 for the rig's current state.", ("state",),
+                    lambda: {(self.rig_state,): 1.0}))
+        m.add(Gauge("appliance_queue_waiting", "Captures waiting.", (), lambda: {(): float(self._queue.qsize())}))
+        m.add(Gauge("appliance_store_bytes", "Bytes held by stored captures.", (),
+                    lambda: {(): float(self.store.usage()["bytes"])}))
+        m.add(Gauge("appliance_store_captures", "Stored captures.", (),
+                    lambda: {(): float(self.store.usage()["captures"])}))
 
     # -- life -----------------------------------------------------------------
     def start(self) -> None:
         self._thread.start()
 
-    def stop(self, timeout_s: float = 10.0) -> None:
-        """Cancel the running capture, switch LEDs off, release the devices."""
+    def request_stop(self) -> None:
+        """Refuse new captures, cancel waiting ones and the running one (at its next frame)."""
         self._stopping.set()
-        current = self.current
-        if current is not None:
-            current.cancel_event.set()
+        with self._lock:
+            jobs = list(self._jobs.values())
+        for job in jobs:
+            if job.state == "queued":
+                job.state, job.finished = "cancelled", utc_now()
+            job.cancel_event.set()
         try:
             self._queue.put_nowait(None)
         except queue.Full:
-            pass
-        self._thread.join(timeout_s)
+            pass  # the thread also watches _stopping
+
+    def stop(self, timeout_s: float | None = None) -> bool:
+        """Cancel every capture, switch LEDs off, release the devices.
+
+        Returns False if the hardware thread was still busy after ``timeout_s``.
+        """
+        self.request_stop()
+        self._thread.join(self.config.daemon.stop_timeout_s if timeout_s is None else timeout_s)
+        return not self._thread.is_alive()
+
+    def reload(self, config: AppConfig) -> list[str]:
+        """Take what is safe to change while running; return the keys that need a restart."""
+        needs_restart = [
+            name for name in ("leds", "camera", "rig", "simulator")
+            if getattr(config, name) != getattr(self.config, name)
+        ]
+        needs_restart += [f"api.{k}" for k in ("host", "port", "unix_socket", "queue_size")
+                          if getattr(config.api, k) != getattr(self.config.api, k)]
+        if config.store.path != self.config.store.path or config.store.encryption_key_file != self.config.store.encryption_key_file:
+            needs_restart.append("store.path/encryption_key_file")
+        self.config = self.config.model_copy(update={
+            "capture": config.capture, "pipeline": config.pipeline, "daemon": config.daemon,
+            "store": self.config.store.model_copy(update={
+                k: getattr(config.store, k) for k in ("keep_captures", "max_bytes", "max_age_hours", "min_free_bytes")
+            }),
+        })
+        self.store.retention = retention_of(self.config)
+        self._next_retention_s = 0.0
+        return needs_restart
 
     @property
     def hardware_alive(self) -> bool:
-        return self._thread.is_alive()
+        """The hardware thread runs and is not stuck in one step (retrying counts as alive)."""
+        stalled = time.monotonic() - self.heartbeat_s > self.config.daemon.hardware_stall_s
+        return self._thread.is_alive() and not stalled
 
     def _open_hardware(self) -> bool:
         try:
@@ -72,35 +146,53 @@ class CaptureService:
         except ApplianceError as exc:
             self.rig_state = "fault"
             self.fault = {"type": exc.problem_type, "detail": exc.detail}
-            log.error("rig fault: %s", exc.detail)
+            log.error("rig fault: %s; retrying", exc.detail)
             return False
+        finally:
+            self.probed.set()
+        if self.fault is not None:
+            log.info("rig recovered from %s", self.fault["type"])
         self.rig_state, self.fault = "idle", None
         return True
 
     def _close_hardware(self) -> None:
+        """LEDs off and released (``close`` switches them off), camera released."""
         for device in (self.leds, self.camera):
             try:
                 device.close()
             except Exception:
                 log.exception("closing %s failed", device.name)
 
+    def _retention_due(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_retention_s:
+            self._next_retention_s = now + self.config.daemon.retention_interval_s
+            try:
+                self.store.apply_retention()
+            except OSError:
+                log.exception("retention failed")
+
     def _run(self) -> None:
         retry_s = 1.0
         while not self._stopping.is_set():
+            self.heartbeat_s = time.monotonic()
             if self.rig_state != "idle" and not self._open_hardware():
                 self._stopping.wait(retry_s)
-                retry_s = min(retry_s * 2, 30.0)
+                retry_s = min(retry_s * 2, 10.0)
                 continue
             retry_s = 1.0
+            self._retention_due()
             try:
                 job = self._queue.get(timeout=0.5)
             except queue.Empty:
                 continue
-            if job is None:
+            if job is None or self._stopping.is_set():
                 break
+            self.heartbeat_s = time.monotonic()
             self._execute(job)
         self._close_hardware()
         self.rig_state = "stopped"
+        log.info("hardware released: LEDs off, camera closed")
 
     # -- jobs -----------------------------------------------------------------
     def submit(self, request: CaptureRequest) -> Job:
@@ -111,6 +203,8 @@ class CaptureService:
                 raise BadInput(f"LED {wrong[0]} does not exist; the ring has LEDs 1 to {count}")
             if len(set(request.leds)) < 3:
                 raise BadInput("a capture needs at least 3 distinct LEDs")
+            if len(set(request.leds)) != len(request.leds):
+                raise BadInput("each LED may appear once in a capture")
         if self.rig_state == "fault":
             raise RigBusy(f"the rig has a fault: {self.fault['detail'] if self.fault else 'unknown'}")
         if self._stopping.is_set():
@@ -131,23 +225,72 @@ class CaptureService:
             del self._jobs[job.id]
 
     def job(self, capture_id: str) -> dict[str, Any]:
+        check_capture_id(capture_id)
         with self._lock:
             job = self._jobs.get(capture_id)
         if job is not None:
             return job.to_record()
         return self.store.record(capture_id)
 
-    def cancel(self, capture_id: str) -> dict[str, Any]:
+    def list_jobs(self, *, limit: int, before: str | None) -> tuple[list[dict[str, Any]], str | None]:
+        """A page of jobs, newest first: those in memory and those stored, ids below ``before``.
+
+        Returns the page and the cursor of the next page (None on the last).
+        """
+        with self._lock:
+            in_memory = {job.id: job for job in self._jobs.values()}
+        ids = sorted(set(in_memory) | set(self.store.ids()), reverse=True)
+        if before is not None:
+            ids = [i for i in ids if i < before]
+        page = []
+        for capture_id in ids:
+            if len(page) == limit:
+                return page, page[-1]["id"]
+            job = in_memory.get(capture_id)
+            try:
+                page.append(job.to_record() if job is not None else self.store.record(capture_id))
+            except NotFound:
+                continue  # deleted while we listed
+        return page, None
+
+    def delete(self, capture_id: str) -> None:
+        """Forget a finished job and remove every stored file of it."""
+        check_capture_id(capture_id)
         with self._lock:
             job = self._jobs.get(capture_id)
-        if job is None:
-            self.store.path(capture_id)  # NotFound for unknown ids
-            raise RigBusy(f"capture {capture_id} has finished; it cannot be cancelled")
-        if job.state == "queued":
-            job.state, job.finished = "cancelled", utc_now()
-        elif job.state == "running":
+            if job is not None and job.state not in FINAL_STATES:
+                raise RigBusy(f"capture {capture_id} is {job.state}; cancel it first")
+            self._jobs.pop(capture_id, None)
+        try:
+            self.store.delete(capture_id)
+        except NotFound:
+            if job is None:
+                raise
+
+    def cancel(self, capture_id: str) -> dict[str, Any]:
+        """Cancel a waiting job at once, a running one at its next frame."""
+        check_capture_id(capture_id)
+        with self._lock:
+            job = self._jobs.get(capture_id)
+            if job is None or job.state in FINAL_STATES:
+                state = job.state if job else self.store.record(capture_id)["state"]  # NotFound for unknown ids
+                raise RigBusy(f"capture {capture_id} is {state}; it cannot be cancelled")
+            if job.state == "queued":
+                job.state, job.finished = "cancelled", utc_now()
+                self.captures_total.inc("cancelled")
             job.cancel_event.set()
         return job.to_record()
+
+    def _set_exposure(self, exposure_us: float) -> float:
+        try:
+            return self.camera.set_exposure_us(exposure_us)
+        except NotImplementedError:
+            raise ExposureUnsupported(f"camera {self.camera.name} has no exposure control") from None
+
+    def _restore_exposure(self) -> None:
+        configured = getattr(self.config.camera, "exposure_us", None)
+        if configured is not None:
+            self._set_exposure(configured)
 
     def _execute(self, job: Job) -> None:
         if job.state == "cancelled":
@@ -158,9 +301,16 @@ class CaptureService:
         led_numbers = job.request.leds or list(range(1, self.leds.led_count + 1))
         started = time.perf_counter()
         try:
-            captured = run_capture(
-                self.leds, self.camera, led_numbers=led_numbers, settings=self.config.capture, cancel=job.cancel_event
-            )
+            if job.request.exposure_us is not None:
+                job.figures["exposure_us"] = self._set_exposure(job.request.exposure_us)
+            try:
+                captured = run_capture(
+                    self.leds, self.camera, led_numbers=led_numbers, settings=self.config.capture,
+                    cancel=job.cancel_event,
+                )
+            finally:
+                if job.request.exposure_us is not None:
+                    self._restore_exposure()
             job.timings_s["capture"] = captured.timings_s["total"]
             self.last_capture_timings_s = captured.timings_s
             self.rig_state = "processing"
@@ -168,7 +318,7 @@ class CaptureService:
             settings = reconstruction_settings(self.config.pipeline)
             result = run_pipeline(data, settings)
             job.timings_s.update({f"pipeline_{k}": v for k, v in result.timings_s.items()})
-            job.figures = result.figures
+            job.figures.update(result.figures)
             if job.cancel_event.is_set():
                 raise Cancelled("capture cancelled")
 
@@ -190,6 +340,7 @@ class CaptureService:
             job.state, job.finished = "failed", utc_now()
             job.error = {"type": exc.problem_type, "title": exc.title, "detail": exc.detail}
             log.warning("capture %s failed: %s", job.id, exc.detail)
+            self.failures_total.inc(exc.problem_type)
             if exc.problem_type.startswith(("controller_", "camera_", "hardware_")):
                 self._close_hardware()
                 self.rig_state = "fault"
@@ -198,8 +349,12 @@ class CaptureService:
             log.exception("capture %s failed unexpectedly", job.id)
             job.state, job.finished = "failed", utc_now()
             job.error = {"type": "internal_error", "title": "Internal error", "detail": str(exc)}
+            self.failures_total.inc("internal_error")
         finally:
             job.timings_s.setdefault("total", time.perf_counter() - started)
+            self.captures_total.inc(job.state)
+            for stage, seconds in job.timings_s.items():
+                self.stage_seconds.observe(seconds, stage)
             self.current = None
             if self.rig_state in ("capturing", "processing"):
                 self.rig_state = "idle"
@@ -214,7 +369,17 @@ class CaptureService:
             "controller": {**self.leds.info(), **self.leds.status()},
             "camera": self.camera.info(),
             "last_capture_timings_s": self.last_capture_timings_s,
-            "store": {"captures": len(self.store.ids())},
-            "version": __version__,
+            "calibration_age_s": self.calibration.age_s(),
+            "store": {
+                **self.store.usage(),
+                "encrypted": self.store.cipher is not None,
+                "removed_leftovers": self.store.removed_leftovers,
+                "retention": dataclasses.asdict(self.store.retention),
+            },
+            "versions": {"appliance": __version__, "python": platform.python_version(), **self._device_versions()},
             "uptime_s": round(time.monotonic() - self.started_monotonic, 3),
         }
+
+    def _device_versions(self) -> dict[str, str]:
+        firmware = self.leds.info().get("firmware")
+        return {"controller_firmware": str(firmware)} if firmware is not None else {}

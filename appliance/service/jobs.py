@@ -19,6 +19,7 @@ def utc_now() -> str:
 class CaptureRequest:
     leds: list[int] | None = None  # 1-based; None means every LED of the ring
     label: str | None = None
+    exposure_us: float | None = None  # None keeps the configured exposure
 
 
 @dataclasses.dataclass
@@ -40,6 +41,7 @@ class Job:
             "state": self.state,
             "label": self.request.label,
             "leds": self.request.leds,
+            "exposure_us": self.request.exposure_us,
             "created": self.created,
             "started": self.started,
             "finished": self.finished,

@@ -10,13 +10,59 @@ import tifffile
 
 from appliance.errors import BadInput
 
-MEDIA_TYPES = {"npy": "application/octet-stream", "png": "image/png", "tiff": "image/tiff"}
+MEDIA_TYPES = {
+    "npy": "application/octet-stream",
+    "png": "image/png",
+    "tiff": "image/tiff",
+    "ply": "application/ply",
+    "zip": "application/zip",
+}
 
 
 def npy_bytes(array: np.ndarray) -> bytes:
     buffer = io.BytesIO()
     np.save(buffer, array, allow_pickle=False)
     return buffer.getvalue()
+
+
+def npy_array(data: bytes) -> np.ndarray:
+    return np.load(io.BytesIO(data), allow_pickle=False)
+
+
+def decode_png(data: bytes, *, what: str) -> np.ndarray:
+    """A stored PNG as an array at its own bit depth (8 or 16 bit, never rescaled)."""
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise ValueError(f"stored {what} is not a readable PNG")
+    return image
+
+
+def encode_array(array: np.ndarray, fmt: str) -> bytes:
+    """``array`` as npy, TIFF or PNG bytes."""
+    encoders = {"npy": npy_bytes, "tiff": tiff_bytes, "png": png_bytes}
+    return encoders[fmt](array)
+
+
+def ply_bytes(depth: np.ndarray, *, pixel_pitch_mm: float | None) -> bytes:
+    """Binary little-endian PLY point cloud of the finite pixels of a depth map.
+
+    x runs along columns, y against rows (up), both from the image centre, in mm when the
+    pitch is known (else in pixels, like the depth); z is the depth.
+    """
+    rows, cols = np.nonzero(np.isfinite(depth))
+    pitch = pixel_pitch_mm or 1.0
+    height, width = depth.shape
+    points = np.empty((rows.size, 3), dtype="<f4")
+    points[:, 0] = (cols - (width - 1) / 2.0) * pitch
+    points[:, 1] = ((height - 1) / 2.0 - rows) * pitch
+    points[:, 2] = depth[rows, cols]
+    unit = "mm" if pixel_pitch_mm else "pixels"
+    header = (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"comment fingerprint depth, units {unit}, x right, y up, z toward the camera\n"
+        f"element vertex {rows.size}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    )
+    return header.encode("ascii") + points.tobytes()
 
 
 def tiff_bytes(array: np.ndarray) -> bytes:

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
-from appliance.errors import BadInput, NotFound
+from appliance.errors import NotFound
 from appliance.pipeline.reconstruct import Reconstruction
 from appliance.pipeline.ridges import PPI_500_MM
 from appliance.storage import formats
@@ -66,36 +66,38 @@ def write_results(
     return summary
 
 
-def read_summary(folder: Path) -> dict[str, Any]:
-    return json.loads((folder / "result.json").read_text(encoding="utf-8"))
+Reader = Callable[[str], bytes]
+"""Returns the bytes of a named file of a results folder; raises ``NotFound`` if absent."""
 
 
-def artifact_bytes(folder: Path, artifact: str, fmt: str) -> tuple[bytes, str, dict[str, str]]:
-    """An artifact of a results folder as ``(body, media type, extra headers)``."""
+def artifact_formats(artifact: str) -> tuple[str, ...]:
     if artifact not in ARTIFACTS:
         raise NotFound(f"no artifact {artifact!r}; available: {', '.join(ARTIFACTS)}")
-    array_file, png_file, offered = ARTIFACTS[artifact]
-    formats.check_format(fmt, offered)
-    if not (folder / png_file).is_file():
-        raise NotFound(f"this capture has no {artifact}")
-    headers: dict[str, str] = {}
+    return ARTIFACTS[artifact][2] + (("ply",) if artifact == "depth" else ())
+
+
+def _depth_headers(summary: dict[str, Any]) -> dict[str, str]:
+    unit = summary.get("depth_unit", "mm")
+    scale = summary["depth_png"]
+    return {
+        f"X-Depth-Offset-{unit}": repr(scale[f"offset_{unit}"]),
+        f"X-Depth-Scale-{unit}": repr(scale[f"scale_{unit}"]),
+    }
+
+
+def artifact_bytes(read: Reader, artifact: str, fmt: str) -> tuple[bytes, str, dict[str, str]]:
+    """An artifact of a results folder as ``(body, media type, extra headers)``."""
+    formats.check_format(fmt, artifact_formats(artifact))
+    array_file, png_file, _ = ARTIFACTS[artifact]
     if fmt == "png":
-        body = (folder / png_file).read_bytes()
-        if artifact == "depth":
-            summary = read_summary(folder)
-            unit = summary.get("depth_unit", "mm")
-            scale = summary["depth_png"]
-            suffix = "mm" if unit == "mm" else "px"
-            headers = {
-                f"X-Depth-Offset-{suffix}": repr(scale[f"offset_{unit}"]),
-                f"X-Depth-Scale-{suffix}": repr(scale[f"scale_{unit}"]),
-            }
+        body = read(png_file)
+        headers = _depth_headers(json.loads(read("result.json"))) if artifact == "depth" else {}
         return body, formats.MEDIA_TYPES["png"], headers
     if array_file is not None:
-        array = np.load(folder / array_file, allow_pickle=False)
+        array = formats.npy_array(read(array_file))
     else:
-        array = cv2.imread(str(folder / png_file), cv2.IMREAD_UNCHANGED)
-        if array is None:
-            raise BadInput(f"stored {png_file} is unreadable")
-    body = formats.npy_bytes(array) if fmt == "npy" else formats.tiff_bytes(array)
-    return body, formats.MEDIA_TYPES[fmt], headers
+        array = formats.decode_png(read(png_file), what=png_file)
+    if fmt == "ply":
+        pitch = json.loads(read("result.json")).get("pixel_pitch_mm")
+        return formats.ply_bytes(array, pixel_pitch_mm=pitch), formats.MEDIA_TYPES["ply"], {}
+    return formats.encode_array(array, fmt), formats.MEDIA_TYPES[fmt], {}

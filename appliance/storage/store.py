@@ -7,27 +7,36 @@ Layout under the state directory::
     <id>/job.json    the job record (state, timings)
 
 A capture appears under its id only once every file is written and synced; leftovers of
-an interrupted write (``.incomplete-*``) are removed when the store opens.
+an interrupted write (``.incomplete-*``) or deletion (``.deleting-*``) are removed, and
+reported, when the store opens. A deletion renames the folder away first, so a crash in
+the middle of one never leaves a half capture listed.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import json
 import logging
+import os
 import re
 import secrets
 import shutil
-from collections.abc import Callable, Iterator
+import threading
+import uuid
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from appliance.errors import BadInput, NotFound
+from appliance.errors import NotFound, StorageFull
 from appliance.storage.atomic import TEMP_PREFIX, atomic_folder
+from appliance.storage.encryption import FileCipher
 
 log = logging.getLogger(__name__)
 
 CAPTURE_ID = re.compile(r"^[0-9]{8}T[0-9]{6}Z-[0-9a-f]{8}$")
+DELETING_PREFIX = ".deleting-"
+RECORD_FILE = "job.json"
 
 
 def new_capture_id(now: dt.datetime | None = None) -> str:
@@ -37,68 +46,140 @@ def new_capture_id(now: dt.datetime | None = None) -> str:
 
 
 def check_capture_id(capture_id: str) -> str:
-    if not CAPTURE_ID.match(capture_id):
+    """``capture_id`` if it is well formed; anything else (``..``, slashes) is NotFound."""
+    if not isinstance(capture_id, str) or not CAPTURE_ID.match(capture_id):
         raise NotFound(f"no capture {capture_id!r}: capture ids look like 20260101T120000Z-0123abcd")
     return capture_id
 
 
+def capture_time(capture_id: str) -> dt.datetime:
+    return dt.datetime.strptime(capture_id[:16], "%Y%m%dT%H%M%SZ").replace(tzinfo=dt.timezone.utc)
+
+
+@dataclasses.dataclass
+class Retention:
+    """What the store keeps: at most ``keep_captures``, ``max_bytes`` and ``max_age_hours``."""
+
+    keep_captures: int = 200
+    max_bytes: int = 2 * 1024**3
+    max_age_hours: float = 24.0
+    min_free_bytes: int = 0
+
+
+def _folder_bytes(folder: Path) -> int:
+    return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+
+
 class CaptureStore:
-    def __init__(self, root: Path, *, keep_captures: int = 200) -> None:
+    def __init__(self, root: Path, *, retention: Retention | None = None, cipher: FileCipher | None = None) -> None:
         self.root = Path(root)
-        self.keep_captures = keep_captures
+        self.retention = retention or Retention()
+        self.cipher = cipher
         self.root.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
         self.removed_leftovers = self._remove_leftovers()
+        self._sizes: dict[str, int] = {capture_id: _folder_bytes(self.root / capture_id) for capture_id in self.ids()}
+        self.apply_retention()
 
     def _remove_leftovers(self) -> list[str]:
-        leftovers = sorted(p.name for p in self.root.glob(f"{TEMP_PREFIX}*"))
+        leftovers = sorted(
+            p.name for p in self.root.iterdir() if p.name.startswith((TEMP_PREFIX, DELETING_PREFIX))
+        )
         for name in leftovers:
             shutil.rmtree(self.root / name, ignore_errors=True)
-            log.warning("removed %s, left by an interrupted write", name)
+            log.warning("removed %s, left by an interrupted write or deletion", name)
         return leftovers
 
+    # -- reading ----------------------------------------------------------------
     def path(self, capture_id: str) -> Path:
         folder = self.root / check_capture_id(capture_id)
         if not folder.is_dir():
             raise NotFound(f"no capture {capture_id}")
         return folder
 
-    def save(self, capture_id: str, write: Callable[[Path], dict[str, Any]]) -> dict[str, Any]:
-        """Create capture ``capture_id`` by calling ``write(folder)`` on its temporary folder.
+    def read_bytes(self, capture_id: str, name: str) -> bytes:
+        """The content of file ``name`` (e.g. ``results/depth.npy``) of a capture, decrypted."""
+        path = self.path(capture_id) / name
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            raise NotFound(f"capture {capture_id} has no {name}") from None
+        return self.cipher.decrypt(data, name) if self.cipher else data
 
-        ``write`` returns the job record, stored as ``job.json`` and returned. Nothing is
-        visible until it returns; on any error nothing is left behind.
-        """
-        final = self.root / check_capture_id(capture_id)
-        with atomic_folder(final) as temporary:
-            record = write(temporary)
-            (temporary / "job.json").write_text(json.dumps(record, indent=2), encoding="utf-8")
-        self.apply_retention()
-        return record
+    def files(self, capture_id: str) -> list[str]:
+        """Every file of a capture, as paths relative to its folder."""
+        folder = self.path(capture_id)
+        return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file())
 
     def ids(self) -> list[str]:
         """Every complete capture, newest first."""
         return sorted((p.name for p in self.root.iterdir() if CAPTURE_ID.match(p.name) and p.is_dir()), reverse=True)
 
-    def records(self) -> Iterator[dict[str, Any]]:
-        for capture_id in self.ids():
-            try:
-                yield self.record(capture_id)
-            except (NotFound, BadInput):
-                continue
-
     def record(self, capture_id: str) -> dict[str, Any]:
-        path = self.path(capture_id) / "job.json"
         try:
-            return json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError):
+            return json.loads(self.read_bytes(capture_id, RECORD_FILE))
+        except (ValueError, OSError):
             raise NotFound(f"capture {capture_id} has no readable record") from None
 
+    def usage(self) -> dict[str, int]:
+        with self._lock:
+            return {"captures": len(self._sizes), "bytes": sum(self._sizes.values())}
+
+    # -- writing ----------------------------------------------------------------
+    def _check_free_space(self, capture_id: str) -> None:
+        free = shutil.disk_usage(self.root).free
+        if free < self.retention.min_free_bytes:
+            raise StorageFull(
+                f"only {free // 1024**2} MiB free under the store; {capture_id} was not stored"
+            )
+
+    def save(self, capture_id: str, write: Callable[[Path], dict[str, Any]]) -> dict[str, Any]:
+        """Create capture ``capture_id`` by calling ``write(folder)`` on its temporary folder.
+
+        ``write`` returns the job record, stored as ``job.json`` and returned. Nothing is
+        visible until it returns; on any error (a full disk raises ``StorageFull``)
+        nothing is left behind and every earlier capture is untouched.
+        """
+        final = self.root / check_capture_id(capture_id)
+        self._check_free_space(capture_id)
+        with atomic_folder(final) as temporary:
+            record = write(temporary)
+            (temporary / RECORD_FILE).write_text(json.dumps(record, indent=2), encoding="utf-8")
+            if self.cipher:
+                self.cipher.encrypt_tree(temporary)
+        with self._lock:
+            self._sizes[capture_id] = _folder_bytes(final)
+        self.apply_retention()
+        return record
+
     def delete(self, capture_id: str) -> None:
-        shutil.rmtree(self.path(capture_id))
+        """Remove every file of a capture; it stops being listed at once."""
+        folder = self.path(capture_id)
+        doomed = self.root / f"{DELETING_PREFIX}{capture_id}-{uuid.uuid4().hex[:8]}"
+        os.rename(folder, doomed)
+        with self._lock:
+            self._sizes.pop(capture_id, None)
+        shutil.rmtree(doomed)
 
-    def apply_retention(self) -> None:
-        for capture_id in self.ids()[self.keep_captures:]:
-            shutil.rmtree(self.root / capture_id, ignore_errors=True)
-
-    def usage_bytes(self) -> int:
-        return sum(p.stat().st_size for p in self.root.rglob("*") if p.is_file())
+    def apply_retention(self, now: dt.datetime | None = None) -> list[str]:
+        """Delete the oldest captures beyond the count, byte and age limits; return their ids."""
+        now = now or dt.datetime.now(dt.timezone.utc)
+        max_age = dt.timedelta(hours=self.retention.max_age_hours)
+        kept_bytes, expired = 0, []
+        for index, capture_id in enumerate(self.ids()):  # newest first
+            with self._lock:
+                size = self._sizes.get(capture_id, 0)
+            too_many = index >= self.retention.keep_captures
+            too_big = kept_bytes + size > self.retention.max_bytes
+            too_old = now - capture_time(capture_id) > max_age
+            if too_many or too_big or too_old:
+                expired.append(capture_id)
+            else:
+                kept_bytes += size
+        for capture_id in expired:
+            try:
+                self.delete(capture_id)
+                log.info("retention removed capture %s", capture_id)
+            except (NotFound, OSError):
+                log.exception("retention could not remove %s", capture_id)
+        return expired

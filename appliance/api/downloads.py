@@ -1,0 +1,149 @@
+"""Downloads of a finished capture: artifacts, raw frames and the whole folder as a zip.
+
+A stored capture never changes (it is written once, then only deleted), so its id, the
+file and the format make a strong ``ETag`` without hashing anything.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import zipfile
+from collections.abc import Iterator
+from typing import IO, Annotated, Literal
+
+from fastapi import APIRouter, Path, Query, Request, Response
+from fastapi.responses import StreamingResponse
+
+from appliance.api.auth import requires
+from appliance.api.schemas import problems
+from appliance.errors import NotFound, RigBusy
+from appliance.service.capture_service import CaptureService
+from appliance.storage import formats
+from appliance.storage.results import ARTIFACTS, artifact_bytes
+from appliance.storage.store import check_capture_id
+
+ArtifactName = Literal["depth", "normals", "albedo", "confidence", "mask", "ridges", "fingerprint"]
+assert set(ArtifactName.__args__) == set(ARTIFACTS)  # type: ignore[attr-defined]
+Format = Literal["npy", "tiff", "png", "ply"]
+CHUNK_BYTES = 256 * 1024
+
+ETAG_HEADERS = {
+    "ETag": {"description": "Strong validator; send it back in If-None-Match", "schema": {"type": "string"}},
+}
+NOT_MODIFIED = {304: {"description": "Not modified (If-None-Match matched)"}}
+
+
+def _binary(*media_types: str) -> dict:
+    return {"description": "The file", "headers": ETAG_HEADERS,
+            "content": {m: {"schema": {"type": "string", "format": "binary"}} for m in media_types}}
+
+
+router = APIRouter(tags=["downloads"], dependencies=[requires("reader")], responses=problems(401, 403, 404, 409, 422, 500))
+
+
+def _stored_capture(request: Request, capture_id: str) -> CaptureService:
+    """The service, once ``capture_id`` is known to be a finished, stored capture."""
+    service: CaptureService = request.app.state.service
+    record = service.job(check_capture_id(capture_id))
+    if record["state"] != "succeeded":
+        raise RigBusy(f"capture {capture_id} is {record['state']}; it has no results")
+    return service
+
+
+def _matches(request: Request, etag: str) -> bool:
+    wanted = request.headers.get("if-none-match", "")
+    return wanted.strip() == "*" or etag in (tag.strip().removeprefix("W/") for tag in wanted.split(","))
+
+
+def _conditional(request: Request, etag: str, build) -> Response:
+    if _matches(request, etag):
+        return Response(status_code=304, headers={"ETag": etag})
+    body, media_type, headers = build()
+    return Response(body, media_type=media_type, headers={**headers, "ETag": etag})
+
+
+@router.get(
+    "/v1/captures/{capture_id}/capture.zip",
+    response_class=Response,
+    responses={200: _binary("application/zip"), **NOT_MODIFIED},
+    summary="The whole capture folder (frames, results, record) as a zip",
+)
+def get_zip(capture_id: str, request: Request) -> Response:
+    service = _stored_capture(request, capture_id)
+    etag = f'"{capture_id}.zip"'
+    if _matches(request, etag):
+        return Response(status_code=304, headers={"ETag": etag})
+    spool = tempfile.TemporaryFile()
+    try:
+        with zipfile.ZipFile(spool, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
+            for name in service.store.files(capture_id):
+                archive.writestr(f"{capture_id}/{name}", service.store.read_bytes(capture_id, name))
+    except BaseException:
+        spool.close()
+        raise
+    spool.seek(0)
+    return StreamingResponse(
+        _chunks(spool), media_type=formats.MEDIA_TYPES["zip"],
+        headers={"ETag": etag, "Content-Disposition": f'attachment; filename="{capture_id}.zip"'},
+    )
+
+
+def _chunks(spool: IO[bytes]) -> Iterator[bytes]:
+    """Stream the spooled zip; closing the generator (a client gone) closes and frees it."""
+    try:
+        while chunk := spool.read(CHUNK_BYTES):
+            yield chunk
+    finally:
+        spool.close()
+
+
+@router.get(
+    "/v1/captures/{capture_id}/frames/{n}",
+    response_class=Response,
+    responses={200: _binary("image/png", "application/octet-stream", "image/tiff"), **NOT_MODIFIED},
+    summary="A raw frame at the camera's bit depth: LED n's frame, or the ambient frame for n = 0",
+)
+def get_frame(
+    capture_id: str,
+    request: Request,
+    n: Annotated[int, Path(ge=0, le=64, description="LED number (from 1); 0 is the ambient frame.")],
+    format: Annotated[Literal["png", "npy", "tiff"], Query(description="File format")] = "png",
+) -> Response:
+    service = _stored_capture(request, capture_id)
+
+    def build():
+        meta = json.loads(service.store.read_bytes(capture_id, "capture/capture.json"))
+        images = {0: meta.get("ambient")} | {entry.get("led"): entry["image"] for entry in meta["leds"]}
+        image = images.get(n)
+        if image is None:
+            raise NotFound(f"capture {capture_id} has no frame {n}; it has {sorted(k for k in images if images[k] is not None)}")
+        data = service.store.read_bytes(capture_id, f"capture/{image}")
+        if format == "png":
+            return data, formats.MEDIA_TYPES["png"], {}
+        pixels = formats.decode_png(data, what=image)
+        return formats.encode_array(pixels, format), formats.MEDIA_TYPES[format], {}
+
+    return _conditional(request, f'"{capture_id}.frame{n}.{format}"', build)
+
+
+@router.get(
+    "/v1/captures/{capture_id}/{artifact}",
+    response_class=Response,
+    responses={200: {**_binary("application/octet-stream", "image/png", "image/tiff", "application/ply"),
+                     "description": "The artifact; a depth PNG has X-Depth-Offset-mm and X-Depth-Scale-mm"},
+               **NOT_MODIFIED, **problems(400)},
+    summary="A result: npy and tiff are float32, png the 8/16-bit preview, ply depth as a point cloud",
+)
+def get_artifact(
+    capture_id: str,
+    artifact: ArtifactName,
+    request: Request,
+    format: Annotated[Format, Query(description="File format; ply only for depth")] = "npy",
+) -> Response:
+    service = _stored_capture(request, capture_id)
+
+    def read(name: str) -> bytes:
+        return service.store.read_bytes(capture_id, f"results/{name}")
+
+    return _conditional(request, f'"{capture_id}.{artifact}.{format}"', lambda: artifact_bytes(read, artifact, format))

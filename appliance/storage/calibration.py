@@ -1,0 +1,115 @@
+"""The installed calibration: a JSON document plus optional flat-field gain maps.
+
+Lives under the state directory as ``calibration`` -> ``calibrations/<stamp>/``, a
+symbolic link replaced in one ``rename``, so a reader sees the old calibration or the new
+one, never a mixture. Each version folder holds ``calibration.json`` (the document, with
+``installed`` added) and ``gain_maps/<name>.npy``.
+
+What the document means is the pipeline's business; this module checks only what a store
+must: a JSON object with a ``version``, gain maps that are finite, positive float32
+images of the camera's shape, and names that stay inside the folder.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import io
+import json
+import os
+import re
+import shutil
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from appliance.errors import InvalidCalibration, NotFound
+from appliance.storage.atomic import atomic_folder
+
+GAIN_MAP_NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+DOCUMENT = "calibration.json"
+LINK_PREFIX = ".calibration-link-"  # the new link, before it replaces the old one
+
+
+def parse_gain_map(name: str, data: bytes, shape: tuple[int, int]) -> np.ndarray:
+    """A gain map from ``.npy`` bytes, or ``InvalidCalibration`` saying what is wrong."""
+    if not GAIN_MAP_NAME.match(name):
+        raise InvalidCalibration(f"gain map name {name!r} must be 1-64 letters, digits, '_' or '-'")
+    try:
+        array = np.load(io.BytesIO(data), allow_pickle=False)
+    except (ValueError, OSError, EOFError):
+        raise InvalidCalibration(f"gain map {name} is not an .npy array") from None
+    if array.shape != shape:
+        raise InvalidCalibration(f"gain map {name} is {array.shape}; the camera gives {shape}")
+    if not np.issubdtype(array.dtype, np.floating) or not np.all(np.isfinite(array)) or not np.all(array > 0):
+        raise InvalidCalibration(f"gain map {name} must hold finite positive floats")
+    return array.astype(np.float32)
+
+
+def check_document(document: Any) -> dict[str, Any]:
+    if not isinstance(document, dict):
+        raise InvalidCalibration("the calibration document must be a JSON object")
+    version = document.get("version")
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise InvalidCalibration("the calibration document needs an integer 'version' of 1 or more")
+    return document
+
+
+class CalibrationStore:
+    def __init__(self, state_dir: Path) -> None:
+        self.link = Path(state_dir) / "calibration"
+        self.versions = Path(state_dir) / "calibrations"
+        self.versions.mkdir(parents=True, exist_ok=True)
+        self._remove_unused()
+        self._installed = self._read_installed()  # cached: status reads it on the event loop
+
+    def _read_installed(self) -> dt.datetime | None:
+        try:
+            return dt.datetime.fromisoformat(self.current()["installed"])
+        except NotFound:
+            return None
+
+    def _remove_unused(self) -> None:
+        """Versions the link does not point to are leftovers of an earlier install."""
+        current = self.link.resolve().name if self.link.is_symlink() else None
+        for folder in self.versions.iterdir():
+            if folder.name != current:
+                shutil.rmtree(folder, ignore_errors=True)
+        for stray in self.link.parent.glob(f"{LINK_PREFIX}*"):
+            stray.unlink(missing_ok=True)
+
+    def current(self) -> dict[str, Any]:
+        """The installed document, with ``installed``, ``age_s`` and ``gain_maps`` names."""
+        try:
+            document = json.loads((self.link / DOCUMENT).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise NotFound("no calibration is installed") from None
+        installed = dt.datetime.fromisoformat(document["installed"])
+        age_s = (dt.datetime.now(dt.timezone.utc) - installed).total_seconds()
+        gain_maps = sorted(p.stem for p in (self.link / "gain_maps").glob("*.npy"))
+        return {"document": document, "installed": document["installed"], "age_s": round(age_s, 3),
+                "gain_maps": gain_maps}
+
+    def age_s(self) -> float | None:
+        if self._installed is None:
+            return None
+        return round((dt.datetime.now(dt.timezone.utc) - self._installed).total_seconds(), 3)
+
+    def install(self, document: Any, gain_maps: dict[str, np.ndarray]) -> dict[str, Any]:
+        """Install a checked document and gain maps atomically; the previous one is removed."""
+        document = {**check_document(document), "installed": dt.datetime.now(dt.timezone.utc).isoformat()}
+        previous = self.link.resolve() if self.link.is_symlink() else None
+        stamp = f"{dt.datetime.now(dt.timezone.utc):%Y%m%dT%H%M%S%fZ}-{uuid.uuid4().hex[:6]}"
+        with atomic_folder(self.versions / stamp) as folder:
+            (folder / DOCUMENT).write_text(json.dumps(document, indent=2), encoding="utf-8")
+            (folder / "gain_maps").mkdir()
+            for name, array in gain_maps.items():
+                np.save(folder / "gain_maps" / f"{name}.npy", array)
+        temporary_link = self.link.parent / f"{LINK_PREFIX}{uuid.uuid4().hex[:8]}"
+        os.symlink(Path("calibrations") / stamp, temporary_link)
+        os.replace(temporary_link, self.link)
+        if previous is not None and previous.name != stamp:
+            shutil.rmtree(previous, ignore_errors=True)
+        self._installed = dt.datetime.fromisoformat(document["installed"])
+        return self.current()
