@@ -26,6 +26,11 @@ def deep_merge(base: dict, extra: dict) -> dict:
     return merged
 
 
+def private_state(folder: Path) -> dict:
+    """Store and key file inside ``folder``, so no test sees another's (or a developer's)."""
+    return {"store": {"path": str(folder / "store")}, "api": {"keys_file": str(folder / "api-keys.json")}}
+
+
 @pytest.fixture(autouse=True)
 def _clean_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     """Tests never see the developer's APPLIANCE_* variables."""
@@ -36,7 +41,7 @@ def _clean_environment(monkeypatch: pytest.MonkeyPatch) -> None:
 
 @pytest.fixture
 def small_config(tmp_path: Path) -> AppConfig:
-    return AppConfig(**deep_merge(SMALL_RIG, {"store": {"path": str(tmp_path / "store")}}))
+    return AppConfig(**deep_merge(SMALL_RIG, private_state(tmp_path)))
 
 
 @pytest.fixture
@@ -44,7 +49,7 @@ def write_config(tmp_path: Path):
     """Write a config file from a dict merged over the small rig; returns its path."""
 
     def write(extra: dict | None = None, name: str = "config.yaml") -> Path:
-        data = deep_merge(SMALL_RIG, {"store": {"path": str(tmp_path / "store")}})
+        data = deep_merge(SMALL_RIG, private_state(tmp_path))
         data = deep_merge(data, extra or {})
         path = tmp_path / name
         path.write_text(yaml.safe_dump(data), encoding="utf-8")
@@ -75,3 +80,32 @@ def subprocess_env(extra: dict[str, str] | None = None) -> dict[str, str]:
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH")) if p)
     env.update(extra or {})
     return env
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    """An httpx client of a real daemon on loopback, without keys, shared by a test module."""
+    import httpx
+
+    from tests.service_process import running_service
+
+    folder = tmp_path_factory.mktemp("svc")
+    path = folder / "config.yaml"
+    limits = {"api": {"max_body_bytes": 1024 * 1024}}  # small, so the 413 tests send little
+    path.write_text(yaml.safe_dump(deep_merge(deep_merge(SMALL_RIG, private_state(folder)), limits)))
+    with running_service(path) as base:
+        with httpx.Client(base_url=base, timeout=30) as client:
+            client.state_dir = folder / "store"
+            yield client
+
+
+@pytest.fixture(scope="module")
+def finished_capture(service):
+    from tests.service_process import wait_for_job
+
+    response = service.post("/v1/captures", json={"label": "test"})
+    assert response.status_code == 202
+    assert response.headers["location"].endswith(response.json()["id"])
+    record = wait_for_job(service, response.headers["location"])
+    assert record["state"] == "succeeded", record
+    return record

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import contextlib
+import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,38 +23,80 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-@contextlib.contextmanager
-def running_service(config_path: Path, *, env: dict[str, str] | None = None, timeout_s: float = 30.0) -> Iterator[str]:
-    """Start the daemon, wait until ``/healthz`` answers, yield its base URL, stop it."""
-    port = free_port()
-    process = subprocess.Popen(
-        [sys.executable, "-m", "appliance", "--config", str(config_path), "serve", "--port", str(port)],
-        env=subprocess_env(env),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-    )
-    base = f"http://127.0.0.1:{port}"
-    try:
+class Daemon:
+    """A daemon child process; its combined output is collected as it runs."""
+
+    def __init__(self, config_path: Path, *, env: dict[str, str] | None = None, port: int | None = None) -> None:
+        self.port = port or free_port()
+        self.base = f"http://127.0.0.1:{self.port}"
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "appliance", "--config", str(config_path), "serve", "--port", str(self.port)],
+            env=subprocess_env(env),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+        )
+        self._lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.process.stdout:
+            self._lines.append(line.decode(errors="replace"))
+
+    @property
+    def output(self) -> str:
+        return "".join(self._lines)
+
+    def wait_healthy(self, timeout_s: float = 30.0) -> None:
         deadline = time.monotonic() + timeout_s
         while True:
-            if process.poll() is not None:
-                raise RuntimeError(f"service exited with {process.returncode}: {process.stdout.read().decode()}")
+            if self.process.poll() is not None:
+                self._reader.join(2)
+                raise RuntimeError(f"service exited with {self.process.returncode}: {self.output}")
             try:
-                if httpx.get(base + "/healthz", timeout=1.0).status_code == 200:
-                    break
+                if httpx.get(self.base + "/healthz", timeout=1.0).status_code == 200:
+                    return
             except httpx.TransportError:
                 pass
             if time.monotonic() > deadline:
-                raise TimeoutError("service did not come up")
+                raise TimeoutError(f"service did not come up: {self.output}")
             time.sleep(0.1)
-        yield base
+
+    def signal(self, signum: int) -> None:
+        self.process.send_signal(signum)
+
+    def wait(self, timeout_s: float) -> int:
+        code = self.process.wait(timeout=timeout_s)
+        self._reader.join(2)
+        return code
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self._reader.join(2)
+
+
+@contextlib.contextmanager
+def running_daemon(config_path: Path, *, env: dict[str, str] | None = None, timeout_s: float = 30.0) -> Iterator[Daemon]:
+    """Start the daemon, wait until ``/healthz`` answers, yield it, stop it."""
+    daemon = Daemon(config_path, env=env)
+    try:
+        daemon.wait_healthy(timeout_s)
+        yield daemon
     finally:
-        process.terminate()
-        try:
-            process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+        daemon.stop()
+
+
+@contextlib.contextmanager
+def running_service(config_path: Path, *, env: dict[str, str] | None = None, timeout_s: float = 30.0) -> Iterator[str]:
+    """Like ``running_daemon`` but yields only the base URL."""
+    with running_daemon(config_path, env=env, timeout_s=timeout_s) as daemon:
+        yield daemon.base
 
 
 def wait_for_job(client: httpx.Client, url: str, timeout_s: float = 60.0) -> dict:

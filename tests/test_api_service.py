@@ -8,31 +8,6 @@ import numpy as np
 import pytest
 import tifffile
 
-from tests.service_process import running_service, wait_for_job
-
-
-@pytest.fixture(scope="module")
-def service(tmp_path_factory):
-    from tests.conftest import SMALL_RIG, deep_merge
-    import yaml
-
-    folder = tmp_path_factory.mktemp("svc")
-    config = deep_merge(SMALL_RIG, {"store": {"path": str(folder / "store")}})
-    path = folder / "config.yaml"
-    path.write_text(yaml.safe_dump(config))
-    with running_service(path) as base:
-        with httpx.Client(base_url=base, timeout=30) as client:
-            yield client
-
-
-@pytest.fixture(scope="module")
-def finished_capture(service):
-    response = service.post("/v1/captures", json={"label": "test"})
-    assert response.status_code == 202
-    assert response.headers["location"].endswith(response.json()["id"])
-    record = wait_for_job(service, response.headers["location"])
-    assert record["state"] == "succeeded", record
-    return record
 
 
 def test_status_names_backends_and_versions(service):

@@ -22,6 +22,7 @@ def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI
             "application/problem+json (RFC 9457) with a stable `type`. Send an API key as X-API-Key."
         ),
         responses=problems(422, 500),
+        redirect_slashes=False,  # a trailing slash is a 404 like any unknown path, not a redirect
     )
     app.state.service = service
     app.state.authenticator = authenticator

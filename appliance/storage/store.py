@@ -34,7 +34,7 @@ from appliance.storage.encryption import FileCipher
 
 log = logging.getLogger(__name__)
 
-CAPTURE_ID = re.compile(r"^[0-9]{8}T[0-9]{6}Z-[0-9a-f]{8}$")
+CAPTURE_ID = re.compile(r"[0-9]{8}T[0-9]{6}Z-[0-9a-f]{8}")  # fullmatch only: "$" would admit a trailing newline
 DELETING_PREFIX = ".deleting-"
 RECORD_FILE = "job.json"
 
@@ -47,7 +47,7 @@ def new_capture_id(now: dt.datetime | None = None) -> str:
 
 def check_capture_id(capture_id: str) -> str:
     """``capture_id`` if it is well formed; anything else (``..``, slashes) is NotFound."""
-    if not isinstance(capture_id, str) or not CAPTURE_ID.match(capture_id):
+    if not isinstance(capture_id, str) or not CAPTURE_ID.fullmatch(capture_id):
         raise NotFound(f"no capture {capture_id!r}: capture ids look like 20260101T120000Z-0123abcd")
     return capture_id
 
@@ -113,7 +113,7 @@ class CaptureStore:
 
     def ids(self) -> list[str]:
         """Every complete capture, newest first."""
-        return sorted((p.name for p in self.root.iterdir() if CAPTURE_ID.match(p.name) and p.is_dir()), reverse=True)
+        return sorted((p.name for p in self.root.iterdir() if CAPTURE_ID.fullmatch(p.name) and p.is_dir()), reverse=True)
 
     def record(self, capture_id: str) -> dict[str, Any]:
         try:

@@ -1,0 +1,53 @@
+"""The API on a real uvicorn in a thread of the test process, for tests that inject faults
+(a controller that times out, a disk that is full) into the service it serves."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Iterator
+
+import uvicorn
+
+from appliance.api.app import create_app
+from appliance.api.auth import Authenticator
+from appliance.config import AppConfig
+from appliance.hardware.interfaces import Camera, LedController
+from appliance.hardware.registry import build_rig
+from appliance.service.capture_service import CaptureService, retention_of
+from appliance.service.keys import KeyRing
+from appliance.storage.calibration import CalibrationStore
+from appliance.storage.store import CaptureStore
+from tests.service_process import free_port
+
+
+def build_service(
+    config: AppConfig, *, leds: LedController | None = None, camera: Camera | None = None
+) -> CaptureService:
+    built_leds, built_camera = build_rig(config)
+    store = CaptureStore(config.store.path, retention=retention_of(config))
+    return CaptureService(config, leds or built_leds, camera or built_camera, store,
+                          CalibrationStore(config.store.path))
+
+
+@contextlib.contextmanager
+def serving(service: CaptureService) -> Iterator[str]:
+    """Start the service and serve its API on a free loopback port; yield the base URL."""
+    app = create_app(service, Authenticator(KeyRing(service.config.api.keys_file), require_keys=False))
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_config=None, access_log=False))
+    thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
+    service.start()
+    thread.start()
+    deadline = time.monotonic() + 10
+    while not server.started:
+        if time.monotonic() > deadline:
+            raise TimeoutError("uvicorn did not start")
+        time.sleep(0.02)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(10)
+        service.stop(10)

@@ -1,0 +1,108 @@
+"""API keys: the CLI that manages them and a real daemon that checks them."""
+
+import json
+import subprocess
+import sys
+
+import httpx
+import pytest
+
+from tests.conftest import subprocess_env
+from tests.service_process import Daemon, running_daemon
+
+
+def appliance(config_path, *args) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "appliance", "--config", str(config_path), *args],
+                          env=subprocess_env(), capture_output=True, text=True, timeout=60)
+
+
+def add_key(config_path, name, role) -> str:
+    result = appliance(config_path, "keys", "add", name, "--role", role)
+    assert result.returncode == 0, result.stderr
+    return result.stdout.strip().splitlines()[-1]
+
+
+@pytest.fixture(scope="module")
+def keyed(tmp_path_factory):
+    """A daemon with a reader and an operator key: (client, reader key, operator key, config, key file)."""
+    import yaml
+
+    from tests.conftest import SMALL_RIG, deep_merge, private_state
+
+    folder = tmp_path_factory.mktemp("auth")
+    config_path = folder / "config.yaml"
+    config_path.write_text(yaml.safe_dump(deep_merge(SMALL_RIG, private_state(folder))))
+    reader, operator = add_key(config_path, "kiosk-1", "reader"), add_key(config_path, "desk", "operator")
+    with running_daemon(config_path) as daemon:
+        with httpx.Client(base_url=daemon.base, timeout=30) as client:
+            yield client, reader, operator, config_path, folder / "api-keys.json", daemon
+
+
+def test_key_file_holds_hashes_only(keyed):
+    _, reader, operator, config_path, key_file, _ = keyed
+    text = key_file.read_text()
+    assert reader not in text and operator not in text
+    assert reader.split("_")[2] not in text
+    listing = appliance(config_path, "keys", "list")
+    assert "kiosk-1" in listing.stdout and "operator" in listing.stdout and reader not in listing.stdout
+
+
+@pytest.mark.parametrize("path", ["/v1/status", "/v1/captures", "/metrics", "/v1/calibration"])
+def test_every_route_but_healthz_needs_a_key(keyed, path):
+    client, reader, *_ = keyed
+    missing = client.get(path)
+    assert missing.status_code == 401
+    assert missing.headers["content-type"] == "application/problem+json"
+    assert missing.json()["type"].endswith("/unauthorized")
+    assert client.get(path, headers={"X-API-Key": reader + "x"}).status_code == 401
+    assert client.get(path, headers={"X-API-Key": reader}).status_code in (200, 404)
+    assert client.get("/healthz").status_code == 200
+
+
+def test_reader_cannot_capture_delete_or_calibrate(keyed):
+    client, reader, operator, *_ = keyed
+    headers = {"X-API-Key": reader}
+    for response in (
+        client.post("/v1/captures", headers=headers),
+        client.delete("/v1/captures/20260101T000000Z-deadbeef", headers=headers),
+        client.post("/v1/captures/20260101T000000Z-deadbeef/cancel", headers=headers),
+        client.put("/v1/calibration", headers=headers, json={"document": {"version": 1}}),
+    ):
+        assert response.status_code == 403
+        assert response.json()["type"].endswith("/forbidden")
+    posted = client.post("/v1/captures", headers={"X-API-Key": operator}, json={"leds": [1, 2, 3]})
+    assert posted.status_code == 202
+    assert client.get(posted.headers["location"], headers=headers).status_code == 200
+
+
+def test_revoked_key_stops_working_without_restart(keyed):
+    client, _, _, config_path, key_file, daemon = keyed
+    extra = add_key(config_path, "temp", "reader")
+    assert client.get("/v1/status", headers={"X-API-Key": extra}).status_code == 200
+    key_id = extra.split("_")[1]
+    assert appliance(config_path, "keys", "revoke", key_id).returncode == 0
+    assert client.get("/v1/status", headers={"X-API-Key": extra}).status_code == 401
+    assert extra not in daemon.output  # requests are logged without secrets
+    assert "GET /v1/status 401" in daemon.output
+
+
+def test_without_keys_only_loopback(write_config, tmp_path):
+    config_path = write_config({"api": {"host": "0.0.0.0"}})
+    daemon = Daemon(config_path)
+    assert daemon.wait(30) == 2
+    assert "refusing to serve on 0.0.0.0 without API keys" in daemon.output
+
+
+def test_bad_configuration_exits_2(write_config):
+    config_path = write_config({"store": {"keep_captures": -1}})
+    daemon = Daemon(config_path)
+    assert daemon.wait(30) == 2
+    broken_keys = write_config({})
+    (broken_keys.parent / "api-keys.json").write_text("{not json")
+    assert Daemon(broken_keys).wait(30) == 2
+
+
+def test_loopback_without_keys_says_so(write_config):
+    with running_daemon(write_config()) as daemon:
+        assert httpx.get(daemon.base + "/v1/status").status_code == 200
+    assert "WITHOUT authentication" in daemon.output

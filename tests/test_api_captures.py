@@ -1,0 +1,175 @@
+"""The capture API on a real daemon: listing, deletion, cancel, downloads, ETags, bad input."""
+
+import base64
+import concurrent.futures
+import io
+import json
+import zipfile
+
+import cv2
+import httpx
+import numpy as np
+import pytest
+
+from tests.service_process import wait_for_job
+
+
+def test_list_is_newest_first_and_paginated(service, finished_capture):
+    second = wait_for_job(service, service.post("/v1/captures", json={"label": "second"}).headers["location"])
+    first_page = service.get("/v1/captures", params={"limit": 1}).json()
+    assert [item["id"] for item in first_page["items"]] == [max(second["id"], finished_capture["id"])]
+    assert first_page["next"]
+    rest = service.get(first_page["next"]).json()
+    listed = {item["id"] for item in first_page["items"] + rest["items"]}
+    assert {second["id"], finished_capture["id"]} <= listed
+    ids = [item["id"] for item in service.get("/v1/captures", params={"limit": 100}).json()["items"]]
+    assert ids == sorted(ids, reverse=True)
+
+
+def test_delete_removes_every_file(service):
+    record = wait_for_job(service, service.post("/v1/captures").headers["location"])
+    folder = service.state_dir / record["id"]
+    assert folder.is_dir()
+    assert service.delete(f"/v1/captures/{record['id']}").status_code == 204
+    assert not folder.exists()
+    assert not [p for p in service.state_dir.iterdir() if record["id"] in p.name]
+    assert service.get(f"/v1/captures/{record['id']}").status_code == 404
+    assert service.delete(f"/v1/captures/{record['id']}").status_code == 404
+
+
+def test_cancel_of_a_finished_capture_is_409(service, finished_capture):
+    response = service.post(f"/v1/captures/{finished_capture['id']}/cancel")
+    assert response.status_code == 409
+    assert response.json()["type"].endswith("/rig_busy")
+
+
+def test_etag_gives_304(service, finished_capture):
+    url = f"/v1/captures/{finished_capture['id']}/normals"
+    first = service.get(url, params={"format": "npy"})
+    etag = first.headers["etag"]
+    again = service.get(url, params={"format": "npy"}, headers={"If-None-Match": etag})
+    assert again.status_code == 304 and again.content == b""
+    other_format = service.get(url, params={"format": "tiff"}, headers={"If-None-Match": etag})
+    assert other_format.status_code == 200 and other_format.headers["etag"] != etag
+
+
+def test_depth_as_ply_point_cloud(service, finished_capture):
+    response = service.get(f"/v1/captures/{finished_capture['id']}/depth", params={"format": "ply"})
+    assert response.headers["content-type"] == "application/ply"
+    header, _, body = response.content.partition(b"end_header\n")
+    count = int(header.split(b"element vertex ")[1].split(b"\n")[0])
+    points = np.frombuffer(body, "<f4").reshape(count, 3)
+    depth = np.load(io.BytesIO(service.get(f"/v1/captures/{finished_capture['id']}/depth").content))
+    assert count == np.isfinite(depth).sum()
+    np.testing.assert_allclose(np.sort(points[:, 2]), np.sort(depth[np.isfinite(depth)]))
+    assert service.get(f"/v1/captures/{finished_capture['id']}/normals", params={"format": "ply"}).status_code == 400
+
+
+def test_raw_frames_keep_bit_depth(service, finished_capture):
+    base = f"/v1/captures/{finished_capture['id']}/frames"
+    frame = np.load(io.BytesIO(service.get(f"{base}/1", params={"format": "npy"}).content))
+    assert frame.dtype == np.uint16 and frame.max() < 1024  # 10-bit camera, never rescaled
+    ambient = cv2.imdecode(np.frombuffer(service.get(f"{base}/0").content, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert ambient.shape == frame.shape and ambient.mean() < frame.mean()
+    assert service.get(f"{base}/30").status_code == 404
+    assert service.get(f"{base}/-1").status_code == 422
+
+
+def test_zip_holds_the_whole_capture(service, finished_capture):
+    response = service.get(f"/v1/captures/{finished_capture['id']}/capture.zip")
+    assert response.headers["content-type"] == "application/zip"
+    names = zipfile.ZipFile(io.BytesIO(response.content)).namelist()
+    prefix = finished_capture["id"]
+    assert {f"{prefix}/job.json", f"{prefix}/capture/capture.json", f"{prefix}/results/depth.npy"} <= set(names)
+
+
+def test_client_that_disconnects_mid_download(service, finished_capture):
+    for _ in range(3):
+        with httpx.stream("GET", f"{service.base_url}/v1/captures/{finished_capture['id']}/capture.zip") as response:
+            next(response.iter_bytes(1024))
+        # Leaving the block closes the connection with most of the body unread.
+    assert service.get("/v1/status").status_code == 200
+    assert service.get(f"/v1/captures/{finished_capture['id']}/capture.zip").status_code == 200
+
+
+@pytest.mark.parametrize("capture_id", ["..", "..%2F..%2Fetc%2Fpasswd", "%2e%2e", "20260101T000000Z-deadbee%2F",
+                                        "20260101T000000Z-DEADBEEF", "x" * 300])
+def test_path_traversal_in_ids_is_404(service, capture_id):
+    for path in (f"/v1/captures/{capture_id}", f"/v1/captures/{capture_id}/depth", f"/v1/captures/{capture_id}/frames/1"):
+        response = service.get(path)
+        assert response.status_code == 404, path
+        assert response.headers["content-type"] == "application/problem+json"
+    assert service.delete(f"/v1/captures/{capture_id}").status_code == 404
+
+
+def test_oversized_body_is_413(service):
+    huge = b'{"label": "' + b"x" * (1536 * 1024) + b'"}'
+    response = service.post("/v1/captures", content=huge, headers={"content-type": "application/json"})
+    assert response.status_code == 413
+    assert response.json()["type"].endswith("/payload_too_large")
+
+    def chunks():
+        yield b'{"label": "'
+        for _ in range(12):
+            yield b"x" * (128 * 1024)
+        yield b'"}'
+
+    streamed = service.post("/v1/captures", content=chunks(), headers={"content-type": "application/json"})
+    assert streamed.status_code == 413
+
+
+def test_calibration_install_and_status_age(service):
+    assert service.get("/v1/calibration").status_code in (200, 404)
+    shape = tuple(service.get("/v1/status").json()["camera"]["shape"])
+    buffer = io.BytesIO()
+    np.save(buffer, np.ones(shape, np.float32))
+    body = {"document": {"version": 1, "pixel_pitch_mm": 0.064}, "gain_maps": {"led1": base64.b64encode(buffer.getvalue()).decode()}}
+    installed = service.put("/v1/calibration", json=body)
+    assert installed.status_code == 200, installed.text
+    assert installed.json()["gain_maps"] == ["led1"]
+    assert service.get("/v1/calibration").json()["document"]["pixel_pitch_mm"] == 0.064
+    assert service.get("/v1/status").json()["calibration_age_s"] >= 0
+    assert (service.state_dir / "calibration" / "gain_maps" / "led1.npy").is_file()
+
+    wrong_shape = io.BytesIO()
+    np.save(wrong_shape, np.ones((3, 3), np.float32))
+    for bad in ({"document": {"no": "version"}},
+                {"document": {"version": 2}, "gain_maps": {"led1": "not base64!"}},
+                {"document": {"version": 2}, "gain_maps": {"../evil": body["gain_maps"]["led1"]}},
+                {"document": {"version": 2}, "gain_maps": {"led1": base64.b64encode(wrong_shape.getvalue()).decode()}}):
+        response = service.put("/v1/calibration", json=bad)
+        assert response.status_code == 422, bad
+        assert response.headers["content-type"] == "application/problem+json"
+    assert service.get("/v1/calibration").json()["document"]["version"] == 1  # the good one stays
+
+
+def test_metrics_count_captures_by_outcome(service, finished_capture):
+    text = service.get("/metrics").text
+    assert 'appliance_captures_total{outcome="succeeded"}' in text
+    assert 'appliance_stage_duration_seconds_bucket{stage="capture",le="+Inf"}' in text
+    assert "appliance_rig_state" in text
+
+
+def test_exposure_override_on_a_camera_without_one_fails_with_its_type(service):
+    record = wait_for_job(service, service.post("/v1/captures", json={"exposure_us": 5000}).headers["location"])
+    assert record["state"] == "failed"
+    assert record["error"]["type"] == "exposure_unsupported"
+
+
+def test_concurrent_capture_requests(service):
+    capacity = service.get("/v1/status").json()["queue"]["capacity"]
+
+    def post(_):
+        return service.post("/v1/captures", json={"leds": [1, 3, 5]})
+
+    with concurrent.futures.ThreadPoolExecutor(12) as pool:
+        responses = list(pool.map(post, range(12)))
+    codes = [r.status_code for r in responses]
+    assert set(codes) <= {202, 429}, codes
+    assert 1 <= codes.count(202) <= capacity + 1
+    full = next(r for r in responses if r.status_code == 429)
+    assert full.json()["type"].endswith("/queue_full")
+    records = [wait_for_job(service, r.headers["location"]) for r in responses if r.status_code == 202]
+    assert all(r["state"] == "succeeded" for r in records), records
+    spans = sorted((r["started"], r["finished"]) for r in records)
+    assert all(earlier[1] <= later[0] for earlier, later in zip(spans, spans[1:])), "two captures overlapped"
