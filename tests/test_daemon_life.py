@@ -1,0 +1,172 @@
+"""Daemon life on a real process: readiness and watchdog over a fake NOTIFY_SOCKET, SIGTERM
+during a capture, SIGHUP reload, and kill -9 in the middle of a store write."""
+
+import asyncio
+import os
+import signal
+import socket
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+import uvicorn
+import yaml
+
+from appliance.api.server import ApplianceServer
+from appliance.service.sd_notify import Notifier
+from tests.service_process import Daemon, running_daemon, wait_for_job
+
+
+@pytest.fixture
+def notify_socket():
+    """A datagram socket playing systemd's part; yields (socket, path)."""
+    folder = tempfile.mkdtemp(prefix="notify-")  # short: unix socket paths are limited to 108 bytes
+    path = os.path.join(folder, "notify")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)
+    sock.settimeout(0.2)
+    yield sock, path
+    sock.close()
+    os.unlink(path)
+    os.rmdir(folder)
+
+
+def messages_until(sock, predicate, timeout_s: float) -> list[str]:
+    received: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            received.append(sock.recv(4096).decode())
+        except socket.timeout:
+            continue
+        if predicate(received):
+            return received
+    raise TimeoutError(f"expected message not received; got {received}")
+
+
+def test_ready_then_watchdog_then_stopping(write_config, notify_socket):
+    sock, path = notify_socket
+    daemon = Daemon(write_config(), env={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"})
+    try:
+        received = messages_until(sock, lambda got: any("READY=1" in m for m in got), 30)
+        # READY only once the API listens: it must answer right away.
+        assert httpx.get(daemon.base + "/healthz", timeout=2).status_code == 200
+        assert "STATUS=serving; rig idle" in received[-1]
+        pings = messages_until(sock, lambda got: sum(m == "WATCHDOG=1" for m in got) >= 3, 5)
+        assert pings.count("WATCHDOG=1") >= 3
+        daemon.signal(signal.SIGTERM)
+        messages_until(sock, lambda got: any("STOPPING=1" in m for m in got), 10)
+        assert daemon.wait(15) == 0
+    finally:
+        daemon.stop()
+
+
+class _Service:
+    """Just what ApplianceServer.on_tick reads from a CaptureService."""
+
+    def __init__(self, alive: bool) -> None:
+        self.hardware_alive = alive
+        self.rig_state = "idle"
+        self.probed = type("Probed", (), {"is_set": staticmethod(lambda: True)})()
+
+
+@pytest.mark.parametrize("alive, pings", [(True, True), (False, False)])
+def test_watchdog_pings_only_while_the_hardware_thread_lives(notify_socket, alive, pings):
+    sock, path = notify_socket
+    notifier = Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"})
+    server = ApplianceServer(uvicorn.Config(app=None), service=_Service(alive), keyring=None,
+                             notifier=notifier, load_config=None)
+    server.started = True
+    asyncio.run(server.on_tick(1))
+    received = messages_until(sock, lambda got: got, 2)
+    assert "READY=1" in received[0]
+    try:
+        got_ping = "WATCHDOG=1" in sock.recv(4096).decode()
+    except socket.timeout:
+        got_ping = False
+    assert got_ping == pings
+
+
+def test_abstract_notify_socket_address():
+    assert Notifier({"NOTIFY_SOCKET": "@sd/notify"}).address == "\0sd/notify"
+    assert not Notifier({}).enabled and not Notifier({}).send(READY="1")
+    assert Notifier({"WATCHDOG_USEC": "1000000", "WATCHDOG_PID": "1"}).watchdog_interval_s is None
+
+
+def test_sigterm_during_a_capture_cancels_it_and_exits_cleanly(write_config):
+    config_path = write_config({"daemon": {"stop_timeout_s": 5}, "camera": {"frame_rate_hz": 5}})
+    with running_daemon(config_path) as daemon:
+        client = httpx.Client(base_url=daemon.base, timeout=10)
+        url = client.post("/v1/captures").headers["location"]
+        deadline = time.monotonic() + 20
+        while client.get(url).json()["state"] != "running":
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        started = time.monotonic()
+        daemon.signal(signal.SIGTERM)
+        assert daemon.wait(15) == 0
+        assert time.monotonic() - started < 5 + 2
+    assert "hardware released: LEDs off, camera closed" in daemon.output
+    assert "Traceback" not in daemon.output
+
+
+def test_sighup_reloads_retention_and_keeps_a_good_config_on_a_bad_one(write_config):
+    config_path = write_config({"store": {"keep_captures": 50}})
+    with running_daemon(config_path) as daemon:
+        status = lambda: httpx.get(daemon.base + "/v1/status").json()["store"]["retention"]
+        assert status()["keep_captures"] == 50
+        data = yaml.safe_load(config_path.read_text())
+        data["store"]["keep_captures"] = 7
+        data["api"]["port"] = 1  # not safe to reload: reported, not applied
+        config_path.write_text(yaml.safe_dump(data))
+        daemon.signal(signal.SIGHUP)
+        deadline = time.monotonic() + 10
+        while status()["keep_captures"] != 7:
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        config_path.write_text("store: {keep_captures: -3}\n")
+        daemon.signal(signal.SIGHUP)
+        time.sleep(0.5)
+        assert status()["keep_captures"] == 7
+        assert httpx.get(daemon.base + "/healthz").status_code == 200
+    assert "api.port take effect only after a restart" in daemon.output
+    assert "configuration not reloaded" in daemon.output
+
+
+def test_kill_9_during_a_store_write_then_restart(write_config, tmp_path):
+    config_path = write_config()
+    store = tmp_path / "store"
+    with running_daemon(config_path) as daemon:
+        client = httpx.Client(base_url=daemon.base, timeout=30)
+        earlier = wait_for_job(client, client.post("/v1/captures").headers["location"])
+        assert earlier["state"] == "succeeded"
+        earlier_depth = client.get(f"/v1/captures/{earlier['id']}/depth").content
+        killed_mid_write = False
+        for _ in range(3):  # the write takes tens of ms; try a few captures to land in it
+            url = client.post("/v1/captures").headers["location"]
+            polls = 0
+            while not killed_mid_write:
+                if any(name.startswith(".incomplete-") for name in os.listdir(store)):
+                    daemon.process.send_signal(signal.SIGKILL)
+                    killed_mid_write = True
+                polls += 1
+                if polls % 500 == 0 and client.get(url).json()["state"] != "running" and polls > 2000:
+                    break
+            if killed_mid_write:
+                break
+        daemon.wait(10)
+    assert killed_mid_write, "never caught the store mid-write"
+    assert any(name.startswith(".incomplete-") for name in os.listdir(store))
+    with running_daemon(config_path) as restarted:
+        client = httpx.Client(base_url=restarted.base, timeout=30)
+        status = client.get("/v1/status").json()
+        assert status["store"]["removed_leftovers"]
+        assert not any(name.startswith(".") for name in os.listdir(store) if name != ".calibration-link")
+        listed = client.get("/v1/captures", params={"limit": 100}).json()["items"]
+        assert all(item["state"] == "succeeded" for item in listed)
+        for item in listed:
+            assert client.get(f"/v1/captures/{item['id']}/depth").status_code == 200
+        assert client.get(f"/v1/captures/{earlier['id']}/depth").content == earlier_depth
+    assert "removed 1 leftovers of interrupted writes" in restarted.output

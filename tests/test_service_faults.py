@@ -1,0 +1,117 @@
+"""Faults injected into the service behind a real uvicorn: a controller that stops
+answering mid-capture, a controller absent at start-up, a full disk."""
+
+import errno
+import time
+
+import httpx
+import pytest
+
+from appliance.errors import ControllerTimeout, ControllerUnavailable
+from appliance.hardware.interfaces import LedController
+from appliance.storage import atomic
+from tests.inprocess_server import build_service, serving
+from tests.service_process import wait_for_job
+
+
+class FlakyLeds(LedController):
+    """Wraps a working controller; fails ``open`` or ``set_led`` while told to."""
+
+    def __init__(self, inner: LedController) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.failed_opens = 0  # opens still to refuse
+        self.fail_on_led: int | None = None
+        self.errors = 0
+
+    @property
+    def led_count(self) -> int:
+        return self.inner.led_count
+
+    def open(self) -> None:
+        if self.failed_opens:
+            self.failed_opens -= 1
+            raise ControllerUnavailable("no controller on /dev/appliance-leds")
+        self.inner.open()
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def set_led(self, led: int, level: float) -> float:
+        if led == self.fail_on_led and level > 0:
+            self.fail_on_led = None
+            self.errors += 1
+            raise ControllerTimeout(f"no acknowledgement for LED {led} within 50 ms")
+        return self.inner.set_led(led, level)
+
+    def all_off(self) -> float:
+        return self.inner.all_off()
+
+    def status(self) -> dict:
+        return {**self.inner.status(), "timeouts": self.errors}
+
+
+@pytest.fixture
+def flaky(small_config):
+    service = build_service(small_config)
+    leds = FlakyLeds(service.leds)
+    service.leds = leds
+    return service, leds
+
+
+def wait_until(predicate, timeout_s: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, "condition not reached"
+        time.sleep(0.05)
+
+
+def test_controller_fault_mid_capture_fails_the_job_and_the_daemon_recovers(flaky):
+    service, leds = flaky
+    leds.fail_on_led = 3
+    with serving(service) as base, httpx.Client(base_url=base, timeout=30) as client:
+        failed = wait_for_job(client, client.post("/v1/captures").headers["location"])
+        assert failed["state"] == "failed"
+        assert failed["error"]["type"] == "controller_timeout"
+        assert all(level == 0 for level in leds.inner.world.levels)  # LEDs off after the fault
+        assert 'appliance_controller_counter{name="timeouts"} 1' in client.get("/metrics").text
+        assert 'appliance_capture_failures_total{type="controller_timeout"} 1' in client.get("/metrics").text
+        wait_until(lambda: client.get("/v1/status").json()["rig"] == "idle")
+        assert client.get("/healthz").json()["status"] == "ok"
+        again = wait_for_job(client, client.post("/v1/captures").headers["location"])
+        assert again["state"] == "succeeded"
+
+
+def test_absent_controller_is_a_reported_fault_and_retried(flaky):
+    service, leds = flaky
+    leds.failed_opens = 2
+    with serving(service) as base, httpx.Client(base_url=base, timeout=30) as client:
+        assert service.probed.wait(5)
+        status = client.get("/v1/status").json()
+        if status["rig"] == "fault":  # the first retry may already have happened
+            assert status["fault"]["type"] == "controller_unavailable"
+            assert client.get("/healthz").json()["status"] == "fault"
+            refused = client.post("/v1/captures")
+            assert refused.status_code == 409 and refused.json()["type"].endswith("/rig_busy")
+        wait_until(lambda: client.get("/v1/status").json()["rig"] == "idle")
+        assert leds.failed_opens == 0
+
+
+def test_full_disk_fails_the_capture_with_storage_full(small_config, monkeypatch):
+    service = build_service(small_config)
+    with serving(service) as base, httpx.Client(base_url=base, timeout=30) as client:
+        earlier = wait_for_job(client, client.post("/v1/captures").headers["location"])
+        depth = client.get(f"/v1/captures/{earlier['id']}/depth").content
+
+        def disk_full(folder):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        monkeypatch.setattr(atomic, "_fsync_tree", disk_full)
+        failed = wait_for_job(client, client.post("/v1/captures").headers["location"])
+        assert failed["state"] == "failed" and failed["error"]["type"] == "storage_full"
+        monkeypatch.undo()
+        assert [item["id"] for item in client.get("/v1/captures").json()["items"]] == [failed["id"], earlier["id"]]
+        assert client.get(f"/v1/captures/{earlier['id']}/depth").content == depth
+        assert not [p for p in service.store.root.iterdir() if p.name.startswith(".incomplete")]
+        assert client.get(f"/v1/captures/{failed['id']}/depth").status_code == 409
+        assert wait_for_job(client, client.post("/v1/captures").headers["location"])["state"] == "succeeded"
