@@ -173,3 +173,9 @@ def test_concurrent_capture_requests(service):
     assert all(r["state"] == "succeeded" for r in records), records
     spans = sorted((r["started"], r["finished"]) for r in records)
     assert all(earlier[1] <= later[0] for earlier, later in zip(spans, spans[1:])), "two captures overlapped"
+
+
+def test_unknown_query_parameter_is_refused(service, finished_capture):
+    response = service.get(f"/v1/captures/{finished_capture['id']}/depth", params={"fromat": "png"})
+    assert response.status_code == 422
+    assert "fromat" in response.json()["detail"]

@@ -79,7 +79,7 @@ def test_led_out_of_range_is_400(service):
 def test_unknown_format_and_artifact(service, finished_capture):
     base = f"/v1/captures/{finished_capture['id']}"
     assert service.get(base + "/depth", params={"format": "bmp"}).status_code == 422
-    assert service.get(base + "/spectrum").status_code == 422
+    assert service.get(base + "/spectrum").status_code == 404
 
 
 def test_openapi_lists_routes(service):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI
 
 from appliance import __version__
 from appliance.api import calibration_routes, captures, downloads, service_routes
@@ -10,7 +10,23 @@ from appliance.api.auth import Authenticator
 from appliance.api.middleware import BodyLimit, RequestLog
 from appliance.api.problems import install_problem_handlers
 from appliance.api.schemas import problems
+from appliance.api.strict_query import refuse_unknown_query_parameters
 from appliance.service.capture_service import CaptureService
+
+
+def document_led_count(app: FastAPI, led_count: int) -> None:
+    """Put this rig's LED count into the schema, so that it documents what is accepted."""
+    generate = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = generate()
+            leds = schema["components"]["schemas"]["CaptureBody"]["properties"]["leds"]["anyOf"][0]
+            leds["items"]["maximum"] = led_count
+            leds["maxItems"] = led_count
+        return app.openapi_schema
+
+    app.openapi = openapi
 
 
 def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI:
@@ -23,12 +39,14 @@ def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI
         ),
         responses=problems(422, 500),
         redirect_slashes=False,  # a trailing slash is a 404 like any unknown path, not a redirect
+        dependencies=[Depends(refuse_unknown_query_parameters)],
     )
     app.state.service = service
     app.state.authenticator = authenticator
     install_problem_handlers(app)
     for module in (service_routes, captures, downloads, calibration_routes):
         app.include_router(module.router)
+    document_led_count(app, service.leds.led_count)
     app.add_middleware(BodyLimit, max_bytes=service.config.api.max_body_bytes)
     app.add_middleware(RequestLog)  # added last, so it is outermost and logs even refused bodies
     return app

@@ -22,7 +22,7 @@ def get_calibration(request: Request) -> dict:
 
 
 @router.put("/v1/calibration", response_model=Calibration, dependencies=[requires("operator")],
-            responses=problems(413, 507), summary="Install a calibration (atomically replaces the current one)")
+            responses=problems(400, 413, 507), summary="Install a calibration (atomically replaces the current one)")
 def put_calibration(body: CalibrationBody, request: Request) -> dict:
     service = request.app.state.service
     gain_maps = {}
@@ -32,4 +32,4 @@ def put_calibration(body: CalibrationBody, request: Request) -> dict:
         except (binascii.Error, ValueError):
             raise InvalidCalibration(f"gain map {name} is not valid base64") from None
         gain_maps[name] = parse_gain_map(name, data, service.camera.shape)
-    return service.calibration.install(body.document, gain_maps)
+    return service.calibration.install(body.document.model_dump(), gain_maps)

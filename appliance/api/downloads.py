@@ -14,6 +14,7 @@ from typing import IO, Annotated, Literal
 
 from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.responses import StreamingResponse
+from starlette.convertors import Convertor, register_url_convertor
 
 from appliance.api.auth import requires
 from appliance.api.schemas import problems
@@ -38,6 +39,20 @@ def _binary(*media_types: str) -> dict:
     return {"description": "The file", "headers": ETAG_HEADERS,
             "content": {m: {"schema": {"type": "string", "format": "binary"}} for m in media_types}}
 
+
+class ArtifactConvertor(Convertor):
+    """Matches artifact names only, so ``POST .../cancel`` is not taken for an artifact."""
+
+    regex = "|".join(ARTIFACTS)
+
+    def convert(self, value: str) -> str:
+        return value
+
+    def to_string(self, value: str) -> str:
+        return value
+
+
+register_url_convertor("artifact", ArtifactConvertor())
 
 router = APIRouter(tags=["downloads"], dependencies=[requires("reader")], responses=problems(401, 403, 404, 409, 422, 500))
 
@@ -128,7 +143,7 @@ def get_frame(
 
 
 @router.get(
-    "/v1/captures/{capture_id}/{artifact}",
+    "/v1/captures/{capture_id}/{artifact:artifact}",
     response_class=Response,
     responses={200: {**_binary("application/octet-stream", "image/png", "image/tiff", "application/ply"),
                      "description": "The artifact; a depth PNG has X-Depth-Offset-mm and X-Depth-Scale-mm"},

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+
+from appliance.storage.calibration import GAIN_MAP_NAME
 
 JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
@@ -12,8 +14,9 @@ JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 class CaptureBody(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    leds: list[int] | None = Field(
-        None, min_length=3, max_length=32, description="LEDs to use, numbered from 1; default all."
+    leds: list[Annotated[int, Field(ge=1, le=32)]] | None = Field(
+        None, min_length=3, max_length=32, json_schema_extra={"uniqueItems": True},
+        description="LEDs to use, numbered from 1 (the schema's maximum is this rig's count); default all.",
     )
     exposure_us: float | None = Field(
         None, ge=10, le=10_000_000, description="Exposure for this capture, µs; default the configured one."
@@ -84,13 +87,22 @@ class Health(BaseModel):
     hardware_thread: Literal["alive"]
 
 
+class CalibrationDocument(BaseModel):
+    """What the pipeline needs from a calibration is still being designed: any keys beside ``version``."""
+
+    model_config = ConfigDict(extra="allow")
+
+    version: int = Field(ge=1, description="Version of the calibration document's format.")
+
+
 class CalibrationBody(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    document: dict[str, Any] = Field(description="The calibration document; needs an integer 'version'.")
-    gain_maps: dict[str, str] = Field(
-        {}, max_length=64,
-        description="Flat-field gain maps by name, each a base64 .npy float array of the camera's shape.",
+    document: CalibrationDocument
+    gain_maps: dict[Annotated[str, StringConstraints(pattern=GAIN_MAP_NAME.pattern)], str] = Field(
+        {}, max_length=64, json_schema_extra={"additionalProperties": False},
+        description="Flat-field gain maps by name, each a base64 .npy float array of the camera's shape "
+        "(checked on upload: 422 invalid_calibration otherwise).",
     )
 
 

@@ -1,0 +1,24 @@
+"""Unknown query parameters are refused, not ignored: ``?fromat=png`` would otherwise
+quietly return the default format."""
+
+from __future__ import annotations
+
+from fastapi import Request
+from fastapi.exceptions import RequestValidationError
+
+
+def refuse_unknown_query_parameters(request: Request) -> None:
+    route = request.scope.get("route")
+    dependant = getattr(route, "dependant", None)
+    if dependant is None:
+        return
+    known = {param.alias for param in dependant.query_params}
+    for dependency in dependant.dependencies:
+        known |= {param.alias for param in dependency.query_params}
+    unknown = sorted(set(request.query_params) - known)
+    if unknown:
+        raise RequestValidationError([
+            {"loc": ("query", name), "msg": f"unknown query parameter; this route takes {sorted(known) or 'none'}",
+             "type": "extra_forbidden"}
+            for name in unknown
+        ])

@@ -1,0 +1,41 @@
+"""Property-based fuzzing of the whole API from its own OpenAPI schema, against the real
+daemon with API keys: no 5xx, and every response (status, content type, body, headers)
+is documented. Schemathesis also replays requests without and with a wrong key."""
+
+import httpx
+import pytest
+import schemathesis
+import yaml
+from hypothesis import HealthCheck, settings
+from schemathesis.specs.openapi.checks import positive_data_acceptance
+
+from appliance.service.keys import KeyFile
+from tests.conftest import SMALL_RIG, deep_merge, private_state
+from tests.service_process import running_daemon
+
+OPERATOR_KEY: dict[str, str] = {}
+
+
+@pytest.fixture(scope="module")
+def api_schema(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fuzz")
+    config_path = folder / "config.yaml"
+    config_path.write_text(yaml.safe_dump(deep_merge(SMALL_RIG, private_state(folder))))
+    key, _ = KeyFile(folder / "api-keys.json").add("fuzzer", "operator")
+    OPERATOR_KEY["X-API-Key"] = key
+    with running_daemon(config_path) as daemon:
+        # One stored capture, so that some generated ids... are at least well-formed neighbours.
+        httpx.post(daemon.base + "/v1/captures", headers=OPERATOR_KEY, timeout=10)
+        yield schemathesis.openapi.from_url(f"{daemon.base}/openapi.json")
+
+
+schema = schemathesis.pytest.from_fixture("api_schema")
+
+
+@schema.parametrize()
+@settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck))
+def test_api_conforms_to_its_schema(case):
+    # A gain map's content (an .npy of the camera's shape) is more than a schema can say, so
+    # a schema-valid calibration may rightly be refused; every other check still applies.
+    excluded = [positive_data_acceptance] if case.operation.path == "/v1/calibration" else []
+    case.call_and_validate(headers=OPERATOR_KEY, excluded_checks=excluded)
