@@ -19,9 +19,10 @@ from appliance.capture.sequencer import run_capture
 from appliance.config import AppConfig
 from appliance.errors import ApplianceError, BadInput, Cancelled, ExposureUnsupported, NotFound, QueueFull, RigBusy
 from appliance.hardware.interfaces import Camera, LedController
-from appliance.processing import capture_data, reconstruction_settings, run_pipeline, write_result_folder
+from appliance.processing import capture_data, reconstruction_settings, write_result_folder
 from appliance.service.jobs import FINAL_STATES, CaptureRequest, Job, utc_now
 from appliance.service.metrics import Counter, Gauge, Histogram, Registry, numeric_items
+from appliance.service.pipeline_worker import PipelineWorker
 from appliance.storage.calibration import CalibrationStore
 from appliance.storage.capture_folder import write_capture_folder
 from appliance.storage.store import CaptureStore, Retention, check_capture_id, new_capture_id
@@ -55,6 +56,7 @@ class CaptureService:
         self.started_monotonic = time.monotonic()
         self.heartbeat_s = time.monotonic()
         self.probed = threading.Event()
+        self.pipeline = PipelineWorker()
         self._next_retention_s = 0.0
         self._queue: queue.Queue[Job | None] = queue.Queue(maxsize=config.api.queue_size)
         self._jobs: dict[str, Job] = {}
@@ -173,6 +175,7 @@ class CaptureService:
                 log.exception("retention failed")
 
     def _run(self) -> None:
+        self.pipeline.start()
         retry_s = 1.0
         while not self._stopping.is_set():
             self.heartbeat_s = time.monotonic()
@@ -191,6 +194,7 @@ class CaptureService:
             self.heartbeat_s = time.monotonic()
             self._execute(job)
         self._close_hardware()
+        self.pipeline.stop()
         self.rig_state = "stopped"
         log.info("hardware released: LEDs off, camera closed")
 
@@ -316,7 +320,7 @@ class CaptureService:
             self.rig_state = "processing"
             data = capture_data(captured, self.config)
             settings = reconstruction_settings(self.config.pipeline)
-            result = run_pipeline(data, settings)
+            result = self.pipeline.run(data, settings, cancel=job.cancel_event)
             job.timings_s.update({f"pipeline_{k}": v for k, v in result.timings_s.items()})
             job.figures.update(result.figures)
             if job.cancel_event.is_set():
