@@ -15,19 +15,19 @@ from appliance.api.auth import Authenticator
 from appliance.config import AppConfig
 from appliance.hardware.interfaces import Camera, LedController
 from appliance.hardware.registry import build_rig
-from appliance.service.capture_service import CaptureService, retention_of
+from appliance.commands.serve import build_store
+from appliance.service.capture_service import CaptureService
 from appliance.service.keys import KeyRing
 from appliance.storage.calibration import CalibrationStore
-from appliance.storage.store import CaptureStore
 from tests.service_process import free_port
 
 
 def build_service(
     config: AppConfig, *, leds: LedController | None = None, camera: Camera | None = None
 ) -> CaptureService:
+    """The service as ``appliance serve`` builds it, optionally with other devices."""
     built_leds, built_camera = build_rig(config)
-    store = CaptureStore(config.store.path, retention=retention_of(config))
-    return CaptureService(config, leds or built_leds, camera or built_camera, store,
+    return CaptureService(config, leds or built_leds, camera or built_camera, build_store(config),
                           CalibrationStore(config.store.path))
 
 

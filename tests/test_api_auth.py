@@ -1,8 +1,8 @@
 """API keys: the CLI that manages them and a real daemon that checks them."""
 
-import json
 import subprocess
 import sys
+import time
 
 import httpx
 import pytest
@@ -106,3 +106,22 @@ def test_loopback_without_keys_says_so(write_config):
     with running_daemon(write_config()) as daemon:
         assert httpx.get(daemon.base + "/v1/status").status_code == 200
     assert "WITHOUT authentication" in daemon.output
+
+
+def test_unix_socket_without_keys(write_config, tmp_path):
+    socket_path = tmp_path / "api.sock"
+    daemon = Daemon(write_config({"api": {"unix_socket": str(socket_path), "host": "0.0.0.0"}}))
+    try:
+        transport = httpx.HTTPTransport(uds=str(socket_path))
+        with httpx.Client(transport=transport, base_url="http://appliance", timeout=5) as client:
+            deadline = time.monotonic() + 30
+            while True:
+                try:
+                    assert client.get("/healthz").status_code == 200
+                    break
+                except httpx.TransportError:
+                    assert time.monotonic() < deadline and daemon.process.poll() is None, daemon.output
+                    time.sleep(0.1)
+            assert client.get("/v1/status").status_code == 200
+    finally:
+        daemon.stop()

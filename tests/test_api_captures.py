@@ -3,7 +3,6 @@
 import base64
 import concurrent.futures
 import io
-import json
 import zipfile
 
 import cv2

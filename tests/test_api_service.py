@@ -3,7 +3,6 @@
 import io
 
 import cv2
-import httpx
 import numpy as np
 import pytest
 import tifffile

@@ -2,9 +2,12 @@
 answering mid-capture, a controller absent at start-up, a full disk."""
 
 import errno
+import io
 import time
+import zipfile
 
 import httpx
+import numpy as np
 import pytest
 
 from appliance.errors import ControllerTimeout, ControllerUnavailable
@@ -115,3 +118,32 @@ def test_full_disk_fails_the_capture_with_storage_full(small_config, monkeypatch
         assert not [p for p in service.store.root.iterdir() if p.name.startswith(".incomplete")]
         assert client.get(f"/v1/captures/{failed['id']}/depth").status_code == 409
         assert wait_for_job(client, client.post("/v1/captures").headers["location"])["state"] == "succeeded"
+
+
+def test_encrypted_store_serves_decrypted_downloads(small_config, tmp_path):
+    key_file = tmp_path / "store.key"
+    key_file.write_bytes(bytes(range(32)))
+    config = small_config.model_copy(update={"store": small_config.store.model_copy(
+        update={"encryption_key_file": key_file})})
+    service = build_service(config)
+    with serving(service) as base, httpx.Client(base_url=base, timeout=30) as client:
+        record = wait_for_job(client, client.post("/v1/captures", json={"label": "alice"}).headers["location"])
+        assert record["state"] == "succeeded" and client.get("/v1/status").json()["store"]["encrypted"]
+        stored = service.store.root / record["id"]
+        assert all(p.read_bytes().startswith(b"APPENC1") for p in stored.rglob("*") if p.is_file())
+        assert b"alice" not in (stored / "job.json").read_bytes()
+        depth = np.load(io.BytesIO(client.get(f"/v1/captures/{record['id']}/depth").content))
+        assert np.isfinite(depth).mean() > 0.2
+        names = zipfile.ZipFile(io.BytesIO(client.get(f"/v1/captures/{record['id']}/capture.zip").content)).namelist()
+        assert f"{record['id']}/results/depth.npy" in names
+        assert client.get(f"/v1/captures/{record['id']}").json()["label"] == "alice"
+
+
+def test_healthz_is_503_once_the_hardware_thread_is_gone(small_config):
+    service = build_service(small_config)
+    with serving(service) as base, httpx.Client(base_url=base, timeout=30) as client:
+        assert client.get("/healthz").status_code == 200
+        service.stop(10)
+        response = client.get("/healthz")
+        assert response.status_code == 503
+        assert response.json()["type"].endswith("/hardware_thread_dead")

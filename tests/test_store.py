@@ -2,12 +2,13 @@
 
 import datetime as dt
 import errno
+import os
 
 import pytest
 
 from appliance.errors import NotFound, StorageFull
 from appliance.storage import atomic
-from appliance.storage.encryption import FileCipher, new_key_file, read_key
+from appliance.storage.encryption import FileCipher, read_key
 from appliance.storage.store import CaptureStore, Retention, check_capture_id, new_capture_id
 
 
@@ -121,7 +122,7 @@ def test_ids_cannot_reach_outside(tmp_path, bad):
 
 
 def test_encrypted_store_round_trip(tmp_path):
-    new_key_file(tmp_path / "key")
+    (tmp_path / "key").write_text(os.urandom(32).hex())
     cipher = FileCipher(read_key(tmp_path / "key"))
     store = CaptureStore(tmp_path / "store", cipher=cipher)
     store.save(capture_id := new_capture_id(), writer(record={"state": "succeeded", "label": "secret finger"}))

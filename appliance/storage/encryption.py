@@ -36,13 +36,6 @@ def read_key(path: Path) -> bytes:
     return key
 
 
-def new_key_file(path: Path) -> None:
-    """Write a fresh random key as hex, readable by its owner only."""
-    descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(descriptor, "w") as handle:
-        handle.write(os.urandom(KEY_BYTES).hex() + "\n")
-
-
 class FileCipher:
     """Encrypts and decrypts whole files of the store."""
 
