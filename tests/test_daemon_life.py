@@ -143,7 +143,7 @@ def test_kill_9_during_a_store_write_then_restart(write_config, tmp_path):
         assert earlier["state"] == "succeeded"
         earlier_depth = client.get(f"/v1/captures/{earlier['id']}/depth").content
         killed_mid_write = False
-        for _ in range(3):  # the write takes tens of ms; try a few captures to land in it
+        for _ in range(5):  # the write takes tens of ms; try a few captures to land in it
             url = client.post("/v1/captures").headers["location"]
             polls = 0
             while not killed_mid_write:
