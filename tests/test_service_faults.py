@@ -147,3 +147,20 @@ def test_healthz_is_503_once_the_hardware_thread_is_gone(small_config):
         response = client.get("/healthz")
         assert response.status_code == 503
         assert response.json()["type"].endswith("/hardware_thread_dead")
+
+
+def test_cancel_a_running_capture(small_config):
+    slow = small_config.model_copy(update={"camera": small_config.camera.model_copy(update={"frame_rate_hz": 5})})
+    service = build_service(slow)
+    with serving(service) as base, httpx.Client(base_url=base, timeout=30) as client:
+        running = client.post("/v1/captures").headers["location"]
+        queued = client.post("/v1/captures").headers["location"]
+        wait_until(lambda: client.get(running).json()["state"] == "running")
+        assert client.delete(running).status_code == 409  # cancel first
+        assert client.post(queued + "/cancel").json()["state"] == "cancelled"
+        assert client.post(running + "/cancel").status_code == 200
+        assert wait_for_job(client, running)["state"] == "cancelled"
+        assert all(level == 0 for level in service.leds.world.levels)
+        assert client.post(queued + "/cancel").status_code == 409  # already finished
+        assert client.delete(running).status_code == 204
+        assert client.get(running).status_code == 404

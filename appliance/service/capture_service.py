@@ -33,6 +33,23 @@ log = logging.getLogger(__name__)
 RECENT_JOBS = 256
 
 
+# What SIGHUP may change in a running daemon: the devices, the bind address, the store's
+# location and key, and the API's limits are fixed for its lifetime.
+RELOADABLE = ("capture.", "pipeline.", "daemon.", "store.keep_captures", "store.max_bytes",
+              "store.max_age_hours", "store.min_free_bytes")
+
+
+def changed_keys(old: AppConfig, new: AppConfig) -> list[str]:
+    """Dotted ``section.key`` names whose values differ."""
+    before, after = old.model_dump(), new.model_dump()
+    return sorted(
+        f"{section}.{key}"
+        for section in after
+        for key in set(before[section]) | set(after[section])
+        if before[section].get(key) != after[section].get(key)
+    )
+
+
 def retention_of(config: AppConfig) -> Retention:
     store = config.store
     return Retention(keep_captures=store.keep_captures, max_bytes=store.max_bytes,
@@ -116,24 +133,18 @@ class CaptureService:
         return not self._thread.is_alive()
 
     def reload(self, config: AppConfig) -> list[str]:
-        """Take what is safe to change while running; return the keys that need a restart."""
-        needs_restart = [
-            name for name in ("leds", "camera", "rig", "simulator")
-            if getattr(config, name) != getattr(self.config, name)
-        ]
-        needs_restart += [f"api.{k}" for k in ("host", "port", "unix_socket", "queue_size")
-                          if getattr(config.api, k) != getattr(self.config.api, k)]
-        if config.store.path != self.config.store.path or config.store.encryption_key_file != self.config.store.encryption_key_file:
-            needs_restart.append("store.path/encryption_key_file")
+        """Take what is safe to change while running; return the changed keys that need a restart."""
+        changed = changed_keys(self.config, config)
+        reloadable = [key for key in changed if key.startswith(RELOADABLE)]
+        store = {key.split(".")[1]: getattr(config.store, key.split(".")[1]) for key in reloadable
+                 if key.startswith("store.")}
         self.config = self.config.model_copy(update={
             "capture": config.capture, "pipeline": config.pipeline, "daemon": config.daemon,
-            "store": self.config.store.model_copy(update={
-                k: getattr(config.store, k) for k in ("keep_captures", "max_bytes", "max_age_hours", "min_free_bytes")
-            }),
+            "store": self.config.store.model_copy(update=store),
         })
         self.store.retention = retention_of(self.config)
-        self._next_retention_s = 0.0
-        return needs_restart
+        self._next_retention_s = 0.0  # apply a tighter retention now, not in a minute
+        return [key for key in changed if key not in reloadable]
 
     @property
     def hardware_alive(self) -> bool:
