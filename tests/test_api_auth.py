@@ -47,7 +47,7 @@ def test_key_file_holds_hashes_only(keyed):
     assert "kiosk-1" in listing.stdout and "operator" in listing.stdout and reader not in listing.stdout
 
 
-@pytest.mark.parametrize("path", ["/v1/status", "/v1/captures", "/metrics", "/v1/calibration"])
+@pytest.mark.parametrize("path", ["/v1/status", "/v1/captures", "/metrics", "/v1/calibration", "/openapi.json", "/docs"])
 def test_every_route_but_healthz_needs_a_key(keyed, path):
     client, reader, *_ = keyed
     missing = client.get(path)

@@ -26,7 +26,7 @@ def api_schema(tmp_path_factory):
     with running_daemon(config_path) as daemon:
         # One stored capture, so that some generated ids... are at least well-formed neighbours.
         httpx.post(daemon.base + "/v1/captures", headers=OPERATOR_KEY, timeout=10)
-        yield schemathesis.openapi.from_url(f"{daemon.base}/openapi.json")
+        yield schemathesis.openapi.from_url(f"{daemon.base}/openapi.json", headers=OPERATOR_KEY)
 
 
 schema = schemathesis.pytest.from_fixture("api_schema")

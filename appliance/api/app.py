@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import Depends, FastAPI
 
 from appliance import __version__
-from appliance.api import calibration_routes, captures, downloads, service_routes
+from appliance.api import calibration_routes, captures, docs_routes, downloads, service_routes
 from appliance.api.auth import Authenticator
 from appliance.api.middleware import BodyLimit, RequestLog
 from appliance.api.problems import install_problem_handlers
@@ -38,13 +38,16 @@ def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI
             "application/problem+json (RFC 9457) with a stable `type`. Send an API key as X-API-Key."
         ),
         responses=problems(422, 500),
+        openapi_url=None,  # served by docs_routes, behind a key
+        docs_url=None,
+        redoc_url=None,
         redirect_slashes=False,  # a trailing slash is a 404 like any unknown path, not a redirect
         dependencies=[Depends(refuse_unknown_query_parameters)],
     )
     app.state.service = service
     app.state.authenticator = authenticator
     install_problem_handlers(app)
-    for module in (service_routes, captures, downloads, calibration_routes):
+    for module in (service_routes, captures, downloads, calibration_routes, docs_routes):
         app.include_router(module.router)
     document_led_count(app, service.leds.led_count)
     app.add_middleware(BodyLimit, max_bytes=service.config.api.max_body_bytes)

@@ -8,6 +8,7 @@ job starts a fresh one.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import threading
@@ -28,7 +29,9 @@ class PipelineCrashed(RuntimeError):
 def _serve(connection: Connection) -> None:
     """The worker's loop: ``(data, settings)`` in, ``(True, result)`` or ``(False, error)`` out."""
     # Reconstruction can wait a few milliseconds; the API and the capture's timing cannot.
-    os.nice(WORKER_NICENESS)
+    # (A seccomp filter may forbid it; reconstruction then runs at normal priority.)
+    with contextlib.suppress(OSError):
+        os.nice(WORKER_NICENESS)
     while True:
         try:
             data, settings = connection.recv()
