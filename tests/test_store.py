@@ -147,3 +147,4 @@ def test_key_file_must_be_32_bytes(tmp_path):
         read_key(tmp_path / "short")
     (tmp_path / "raw").write_bytes(bytes(range(32)))
     assert read_key(tmp_path / "raw") == bytes(range(32))
+

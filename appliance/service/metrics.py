@@ -96,7 +96,14 @@ class Registry:
         return "\n".join(line for metric in self.metrics for line in metric.render()) + "\n"
 
 
-def numeric_items(status: dict[str, object]) -> dict[LabelValues, float]:
-    """The numeric entries of a status dict (error counters), keyed by name."""
-    return {(key,): float(value) for key, value in status.items()
-            if isinstance(value, (int, float)) and not isinstance(value, bool)}
+def numeric_items(status: dict[str, object], prefix: str = "") -> dict[LabelValues, float]:
+    """The numeric leaves of a (nested) status dict, e.g. a controller's error counters,
+    keyed by their dotted path (``counters.crc_drops``)."""
+    items: dict[LabelValues, float] = {}
+    for key, value in status.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            items.update(numeric_items(value, prefix=f"{name}."))
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            items[(name,)] = float(value)
+    return items
