@@ -125,3 +125,16 @@ def test_unix_socket_without_keys(write_config, tmp_path):
             assert client.get("/v1/status").status_code == 200
     finally:
         daemon.stop()
+
+
+def test_key_file_keeps_its_mode_and_group_when_rewritten(tmp_path):
+    from appliance.service.keys import KeyFile
+
+    keys = KeyFile(tmp_path / "api-keys.json")
+    keys.add("first", "reader")
+    (tmp_path / "api-keys.json").chmod(0o644)
+    _, entry = keys.add("second", "operator")
+    assert (tmp_path / "api-keys.json").stat().st_mode & 0o777 == 0o644
+    keys.revoke(entry["id"])
+    assert [e["name"] for e in keys.entries()] == ["first"]
+    assert (tmp_path / "api-keys.json").stat().st_mode & 0o777 == 0o644

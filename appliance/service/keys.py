@@ -52,12 +52,17 @@ class KeyFile:
         return _read_entries(self.path)
 
     def _write(self, entries: list[dict[str, Any]]) -> None:
+        """Replace the file atomically, keeping its mode and group (the daemon's group reads it)."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         temporary = self.path.with_name(f".{self.path.name}.{secrets.token_hex(4)}")
         descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o640)
         with os.fdopen(descriptor, "w", encoding="utf-8") as handle:
             json.dump({"keys": entries}, handle, indent=2)
             handle.flush()
+            if self.path.exists():
+                existing = self.path.stat()
+                os.fchmod(handle.fileno(), existing.st_mode & 0o777)
+                os.fchown(handle.fileno(), -1, existing.st_gid)
             os.fsync(handle.fileno())
         os.replace(temporary, self.path)
 

@@ -4,6 +4,5 @@ api:
   host: 127.0.0.1
   port: 8321
   keys_file: /etc/appliance/api-keys.json
-store:
-  path: /var/lib/appliance
+store:                     # store.path comes from the unit, beside its StateDirectory=
   max_age_hours: 24
