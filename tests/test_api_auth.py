@@ -84,6 +84,7 @@ def test_revoked_key_stops_working_without_restart(keyed):
     assert client.get("/v1/status", headers={"X-API-Key": extra}).status_code == 401
     assert extra not in daemon.output  # requests are logged without secrets
     assert "GET /v1/status 401" in daemon.output
+    assert f"key={key_id}" in daemon.output  # the key's id is logged, so its use can be traced
 
 
 def test_without_keys_only_loopback(write_config, tmp_path):
