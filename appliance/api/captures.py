@@ -46,7 +46,9 @@ def post_capture(
 def list_captures(
     request: Request,
     limit: Annotated[int, Query(ge=1, le=100, description="Captures per page.")] = 20,
-    before: Annotated[str | None, Query(pattern=f"^{CAPTURE_ID.pattern}$", description="Cursor: list captures older than this id.")] = None,
+    before: Annotated[
+        str | None, Query(pattern=f"^{CAPTURE_ID.pattern}$", description="Cursor: list captures older than this id.")
+    ] = None,
 ) -> dict:
     records, cursor = request.app.state.service.list_jobs(limit=limit, before=before)
     next_url = str(request.url.include_query_params(before=cursor)) if cursor else None

@@ -54,7 +54,9 @@ class ArtifactConvertor(Convertor):
 
 register_url_convertor("artifact", ArtifactConvertor())
 
-router = APIRouter(tags=["downloads"], dependencies=[requires("reader")], responses=problems(401, 403, 404, 409, 422, 500))
+router = APIRouter(
+    tags=["downloads"], dependencies=[requires("reader")], responses=problems(401, 403, 404, 409, 422, 500)
+)
 
 
 def _stored_capture(request: Request, capture_id: str) -> CaptureService:
@@ -132,7 +134,8 @@ def get_frame(
         images = {0: meta.get("ambient")} | {entry.get("led"): entry["image"] for entry in meta["leds"]}
         image = images.get(n)
         if image is None:
-            raise NotFound(f"capture {capture_id} has no frame {n}; it has {sorted(k for k in images if images[k] is not None)}")
+            present = sorted(k for k, name in images.items() if name is not None)
+            raise NotFound(f"capture {capture_id} has no frame {n}; it has {present}")
         data = service.store.read_bytes(capture_id, f"capture/{image}")
         if format == "png":
             return data, formats.MEDIA_TYPES["png"], {}

@@ -15,7 +15,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     actions = parser.add_subparsers(dest="action", required=True, parser_class=type(parser))
     add = actions.add_parser("add", help="create a key; it is shown once")
     add.add_argument("name", help="who or what uses the key, e.g. kiosk-1")
-    add.add_argument("--role", choices=ROLES, default="reader", help="reader: read only; operator: also capture, delete, calibrate")
+    add.add_argument("--role", choices=ROLES, default="reader",
+                     help="reader: read only; operator: also capture, delete, calibrate")
     actions.add_parser("list", help="list keys (never the secrets)")
     revoke = actions.add_parser("revoke", help="revoke a key by its id")
     revoke.add_argument("key_id")

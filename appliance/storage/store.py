@@ -113,7 +113,8 @@ class CaptureStore:
 
     def ids(self) -> list[str]:
         """Every complete capture, newest first."""
-        return sorted((p.name for p in self.root.iterdir() if CAPTURE_ID.fullmatch(p.name) and p.is_dir()), reverse=True)
+        names = (p.name for p in self.root.iterdir() if CAPTURE_ID.fullmatch(p.name) and p.is_dir())
+        return sorted(names, reverse=True)
 
     def record(self, capture_id: str) -> dict[str, Any]:
         try:
