@@ -28,6 +28,7 @@ ArtifactName = Literal["depth", "normals", "albedo", "confidence", "mask", "ridg
 assert set(ArtifactName.__args__) == set(ARTIFACTS)  # type: ignore[attr-defined]
 Format = Literal["npy", "tiff", "png", "ply"]
 CHUNK_BYTES = 256 * 1024
+ZIP_IN_MEMORY_BYTES = 128 * 1024 * 1024
 
 ETAG_HEADERS = {
     "ETag": {"description": "Strong validator; send it back in If-None-Match", "schema": {"type": "string"}},
@@ -91,7 +92,8 @@ def get_zip(capture_id: str, request: Request) -> Response:
     etag = f'"{capture_id}.zip"'
     if _matches(request, etag):
         return Response(status_code=304, headers={"ETag": etag})
-    spool = tempfile.TemporaryFile()
+    # In memory up to a typical capture's size: a decrypted capture should not touch the disk.
+    spool = tempfile.SpooledTemporaryFile(max_size=ZIP_IN_MEMORY_BYTES)
     try:
         with zipfile.ZipFile(spool, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
             for name in service.store.files(capture_id):
