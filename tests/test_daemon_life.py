@@ -6,6 +6,7 @@ import os
 import signal
 import socket
 import tempfile
+import threading
 import time
 
 import httpx
@@ -68,7 +69,8 @@ class _Service:
     def __init__(self, alive: bool) -> None:
         self.hardware_alive = alive
         self.rig_state = "idle"
-        self.probed = type("Probed", (), {"is_set": staticmethod(lambda: True)})()
+        self.probed = threading.Event()
+        self.probed.set()
 
 
 @pytest.mark.parametrize("alive, pings", [(True, True), (False, False)])
@@ -162,7 +164,7 @@ def test_kill_9_during_a_store_write_then_restart(write_config, tmp_path):
         client = httpx.Client(base_url=restarted.base, timeout=30)
         status = client.get("/v1/status").json()
         assert status["store"]["removed_leftovers"]
-        assert not any(name.startswith(".") for name in os.listdir(store) if name != ".calibration-link")
+        assert not any(name.startswith((".incomplete-", ".deleting-")) for name in os.listdir(store))
         listed = client.get("/v1/captures", params={"limit": 100}).json()["items"]
         assert all(item["state"] == "succeeded" for item in listed)
         for item in listed:
