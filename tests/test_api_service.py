@@ -3,43 +3,17 @@
 import io
 
 import cv2
-import httpx
 import numpy as np
 import pytest
 import tifffile
 
-from tests.service_process import running_service, wait_for_job
-
-
-@pytest.fixture(scope="module")
-def service(tmp_path_factory):
-    from tests.conftest import SMALL_RIG, deep_merge
-    import yaml
-
-    folder = tmp_path_factory.mktemp("svc")
-    config = deep_merge(SMALL_RIG, {"store": {"path": str(folder / "store")}})
-    path = folder / "config.yaml"
-    path.write_text(yaml.safe_dump(config))
-    with running_service(path) as base:
-        with httpx.Client(base_url=base, timeout=30) as client:
-            yield client
-
-
-@pytest.fixture(scope="module")
-def finished_capture(service):
-    response = service.post("/v1/captures", json={"label": "test"})
-    assert response.status_code == 202
-    assert response.headers["location"].endswith(response.json()["id"])
-    record = wait_for_job(service, response.headers["location"])
-    assert record["state"] == "succeeded", record
-    return record
 
 
 def test_status_names_backends_and_versions(service):
     body = service.get("/v1/status").json()
     assert body["backends"] == {"leds": "simulated", "camera": "simulated"}
     assert body["rig"] in ("idle", "capturing", "processing")
-    assert body["version"]
+    assert body["versions"]["appliance"]
 
 
 def test_depth_downloads_in_three_formats(service, finished_capture):
@@ -104,7 +78,7 @@ def test_led_out_of_range_is_400(service):
 def test_unknown_format_and_artifact(service, finished_capture):
     base = f"/v1/captures/{finished_capture['id']}"
     assert service.get(base + "/depth", params={"format": "bmp"}).status_code == 422
-    assert service.get(base + "/spectrum").status_code == 422
+    assert service.get(base + "/spectrum").status_code == 404
 
 
 def test_openapi_lists_routes(service):
