@@ -1,0 +1,84 @@
+"""Normals to depth on analytic surfaces, for every solver."""
+
+import numpy as np
+import pytest
+
+from appliance.errors import BadInput
+from appliance.pipeline.integrate import INTEGRATION_METHODS, integrate_normals
+
+PITCH = 0.05
+
+
+def grid(shape=(120, 160)):
+    rows, cols = shape
+    x = (np.arange(cols) - (cols - 1) / 2) * PITCH
+    y = ((rows - 1) / 2 - np.arange(rows)) * PITCH
+    return np.meshgrid(x, y)
+
+
+def normals_of(dz_dx, dz_dy):
+    n = np.stack([-dz_dx, -dz_dy, np.ones_like(dz_dx)], axis=-1)
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def sphere_cap():
+    x, y = grid()
+    radius = 5.0
+    r2 = x**2 + y**2
+    mask = r2 < 3.5**2
+    z = np.sqrt(np.clip(radius**2 - r2, 1e-9, None))
+    return normals_of(-x / z, -y / z), z, mask
+
+
+def wavy_on_an_l_shaped_mask():
+    """Ridge-like waves on a non-convex mask: the natural boundary must hold everywhere."""
+    x, y = grid()
+    z = 0.3 * np.sin(2 * x) * np.cos(1.5 * y) + 0.04 * np.cos(2 * np.pi * x / 0.45)
+    dz_dx = 0.6 * np.cos(2 * x) * np.cos(1.5 * y) - 0.04 * 2 * np.pi / 0.45 * np.sin(2 * np.pi * x / 0.45)
+    dz_dy = -0.45 * np.sin(2 * x) * np.sin(1.5 * y)
+    mask = np.zeros(x.shape, bool)
+    mask[10:110, 10:70] = True
+    mask[70:110, 10:150] = True
+    return normals_of(dz_dx, dz_dy), z, mask
+
+
+@pytest.mark.parametrize("surface", [sphere_cap, wavy_on_an_l_shaped_mask])
+@pytest.mark.parametrize("method", INTEGRATION_METHODS)
+def test_recovers_the_surface(surface, method):
+    normals, truth, mask = surface()
+    depth = integrate_normals(normals, mask, pixel_pitch=PITCH, method=method)
+    assert np.isnan(depth[~mask]).all() and np.isfinite(depth[mask]).all()
+    assert abs(np.mean(depth[mask])) < 1e-9  # mean zero: the constant is the caller's
+    error = depth[mask] - (truth[mask] - truth[mask].mean())
+    # Discretisation error of the central-difference gradients only; the preview is
+    # three iterations of the fast solver.
+    limit_mm = 0.02 if method == "preview" else 0.005
+    assert np.sqrt(np.mean(error**2)) < limit_mm, (method, np.sqrt(np.mean(error**2)))
+
+
+def test_fast_solver_matches_the_direct_solve():
+    normals, _, mask = wavy_on_an_l_shaped_mask()
+    direct = integrate_normals(normals, mask, pixel_pitch=PITCH, method="direct")
+    fast = integrate_normals(normals, mask, pixel_pitch=PITCH, method="dct-pcg")
+    assert np.abs(fast[mask] - direct[mask]).max() < 1e-4  # 0.1 um on a millimetre of relief
+
+
+def test_depth_scales_with_the_pitch():
+    normals, _, mask = sphere_cap()
+    in_mm = integrate_normals(normals, mask, pixel_pitch=PITCH)
+    in_px = integrate_normals(normals, mask, pixel_pitch=1.0)
+    np.testing.assert_allclose(in_mm[mask], in_px[mask] * PITCH, atol=1e-6)
+
+
+def test_a_mask_of_one_pixel_is_bad_input():
+    normals, _, _ = sphere_cap()
+    mask = np.zeros(normals.shape[:2], bool)
+    mask[5, 5] = True
+    with pytest.raises(BadInput, match="fewer than 2 pixels"):
+        integrate_normals(normals, mask)
+
+
+def test_unknown_method():
+    normals, _, mask = sphere_cap()
+    with pytest.raises(ValueError, match="unknown integration method"):
+        integrate_normals(normals, mask, method="magic")

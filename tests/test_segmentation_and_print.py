@@ -1,0 +1,131 @@
+"""Finger segmentation, the 500 ppi print and pipeline input checks."""
+
+import struct
+import zlib
+
+import cv2
+import numpy as np
+import pytest
+
+from appliance.config import AppConfig
+from appliance.errors import BadInput, FingerNotDetected
+from appliance.hardware.simulated import SimulatedWorld
+from appliance.pipeline.lights import LightSet
+from appliance.pipeline.mask import segment_finger
+from appliance.pipeline.quality import block_figures
+from appliance.pipeline.reconstruct import reconstruct
+from appliance.pipeline.ridges import PPI_500_MM, ridge_height
+from appliance.processing import rig_lights
+from appliance.storage.formats import png_bytes
+from tests.conftest import render_stack
+
+
+@pytest.fixture(scope="module")
+def default_capture():
+    config = AppConfig()
+    world = SimulatedWorld.from_config(config)
+    ambient, frames = render_stack(world)
+    lights = rig_lights(config, list(range(1, 8)))
+    result = reconstruct(frames, lights, bit_depth=10, ambient=ambient, pixel_pitch_mm=config.rig.pixel_pitch_mm)
+    return world, ambient, frames, lights, result
+
+
+def test_mask_from_frames_alone_is_one_filled_region_inside_the_finger(default_capture):
+    world, ambient, frames, _, _ = default_capture
+    lit = np.clip(frames.astype(np.float32) - ambient, 0, None)
+    lit[:, 300:304, 300:304] = 0  # a dust speck: a hole the mask must fill
+    mask = segment_finger(lit, rim_px=3)
+    truth = world.surface.mask
+    assert cv2.connectedComponents(mask.astype(np.uint8))[0] == 2  # background + one region
+    assert mask[300:304, 300:304].all()
+    assert not (mask & ~truth).any()  # eroded inside the silhouette
+    assert mask.sum() > 0.85 * truth.sum()
+
+
+def test_no_finger_is_a_named_failure():
+    with pytest.raises(FingerNotDetected):
+        segment_finger(np.zeros((3, 50, 60), np.float32))
+    speck = np.zeros((3, 100, 100), np.float32)
+    speck[:, 10:18, 10:18] = 100  # bright, but far too small for a finger
+    with pytest.raises(FingerNotDetected, match="no finger detected"):
+        segment_finger(speck)
+
+
+def test_print_keeps_ridge_spacing_within_5_percent_out_to_the_edges(default_capture):
+    world, _, _, _, result = default_capture
+    blocks = block_figures(result.fingerprint, result.fingerprint < 255, pitch_mm=PPI_500_MM)
+    assert blocks.usable.sum() >= 30
+    error = np.abs(blocks.period_mm[blocks.usable] / world.scene.ridge_period_mm - 1)
+    assert error.max() < 0.05, error.max()
+    # Blocks far from the print's centre line (the finger's steep sides) count too.
+    columns = blocks.centres_px[blocks.usable, 1]
+    spread = np.abs(columns - np.median(columns)) * PPI_500_MM
+    assert spread.max() > 4.0
+    figures = result.figures["print"]
+    assert abs(figures["ridge_period_mm"] / 0.45 - 1) < 0.02
+    assert figures["orientation_coherence"] > 0.7 and figures["usable_area_mm2"] > 80
+
+
+def test_print_is_dark_ridges_at_500_ppi(default_capture):
+    _, _, _, _, result = default_capture
+    image = result.fingerprint
+    assert image.dtype == np.uint8 and (image == 255).any()  # white off the finger
+    data = png_bytes(image, dpi=500)
+    chunk = data.index(b"pHYs")
+    per_metre_x, per_metre_y, unit = struct.unpack(">IIB", data[chunk + 4 : chunk + 13])
+    assert unit == 1 and round(per_metre_x * 0.0254) == 500 == round(per_metre_y * 0.0254)
+    assert struct.unpack(">I", data[chunk + 13 : chunk + 17])[0] == zlib.crc32(data[chunk : chunk + 13])
+    assert cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED).shape == image.shape
+
+
+def test_ridges_are_dark_where_the_skin_is_high(default_capture):
+    world, _, _, _, result = default_capture
+    mask = result.mask
+    truth = ridge_height(world.surface.height_mm, world.surface.mask, pixel_pitch_mm=0.04)
+    estimated = ridge_height(result.depth, mask, pixel_pitch_mm=0.04)
+    assert np.corrcoef(truth[mask], estimated[mask])[0, 1] > 0.85  # the relief itself is right
+    assert np.corrcoef(truth[mask], result.ridges[mask].astype(float))[0, 1] < -0.6  # ridges dark
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda f, a: (np.stack([f[0], f[1], a, f[3], f[4], f[5], f[6]]), a), "frame 3 is dark"),
+        (lambda f, a: (np.stack([f[0], np.full_like(f[1], 1023)] + list(f[2:])), a), "frame 2 is saturated"),
+        (lambda f, a: (f, a[:-1]), "ambient frame is"),
+        (lambda f, a: (f[:, None], a), r"\(K, H, W\) stack"),
+    ],
+)
+def test_unusable_frames_are_named(default_capture, change, message):
+    _, ambient, frames, lights, _ = default_capture
+    frames, ambient = change(frames, ambient)
+    with pytest.raises(BadInput, match=message):
+        reconstruct(frames, lights, bit_depth=10, ambient=ambient, pixel_pitch_mm=0.04)
+
+
+def test_degenerate_lights_and_wrong_counts(default_capture):
+    _, ambient, frames, lights, _ = default_capture
+    coplanar = LightSet.distant(np.array([[1, 0, 1], [-1, 0, 1], [0.5, 0, 1], [0, 0, 1], [-0.5, 0, 1],
+                                          [0.2, 0, 1], [0.7, 0, 1]], float))
+    with pytest.raises(BadInput, match="degenerate"):
+        reconstruct(frames, coplanar, bit_depth=10, ambient=ambient)
+    with pytest.raises(BadInput, match="7 frames but 3 lights"):
+        reconstruct(frames, lights.subset([0, 1, 2]), bit_depth=10, ambient=ambient, pixel_pitch_mm=0.04)
+    with pytest.raises(BadInput, match="at least 3 lights"):
+        reconstruct(frames[:2], lights.subset([0, 1]), bit_depth=10, ambient=ambient, pixel_pitch_mm=0.04)
+    with pytest.raises(BadInput, match="need pixel_pitch_mm"):
+        reconstruct(frames, lights, bit_depth=10, ambient=ambient)
+    with pytest.raises(BadInput, match="gain maps"):
+        reconstruct(frames, lights, bit_depth=10, ambient=ambient, pixel_pitch_mm=0.04,
+                    gains=np.zeros_like(frames, dtype=np.float32))
+
+
+def test_a_preview_integration_is_close_to_the_full_solve(default_capture):
+    from appliance.pipeline.reconstruct import ReconstructionSettings
+
+    _, ambient, frames, lights, result = default_capture
+    preview = reconstruct(frames, lights, bit_depth=10, ambient=ambient, pixel_pitch_mm=0.04,
+                          settings=ReconstructionSettings(integration="preview"))
+    both = preview.mask & result.mask
+    difference = preview.depth[both] - result.depth[both]
+    assert np.sqrt(np.mean((difference - difference.mean()) ** 2)) < 0.01  # 10 um
