@@ -28,11 +28,11 @@ from appliance.hardware.simulated import SimulatedWorld
 from appliance.pipeline.evaluate import angular_error_deg, depth_error
 from appliance.pipeline.lambertian import plain_least_squares
 from appliance.pipeline.quality import block_figures
+from appliance.camera_frame import pixel_grid_mm
 from appliance.pipeline.reconstruct import (
     ReconstructionSettings,
     lights_at,
     make_samples,
-    pixel_grid_mm,
     reconstruct,
 )
 from appliance.pipeline.ridges import PPI_500_MM

@@ -42,7 +42,7 @@ def test_key_file_holds_hashes_only(keyed):
     _, reader, operator, config_path, key_file, _ = keyed
     text = key_file.read_text()
     assert reader not in text and operator not in text
-    assert reader.split("_")[2] not in text
+    assert reader.split("_", 2)[2] not in text  # the secret part (it may itself hold "_")
     listing = appliance(config_path, "keys", "list")
     assert "kiosk-1" in listing.stdout and "operator" in listing.stdout and reader not in listing.stdout
 

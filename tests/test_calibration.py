@@ -11,7 +11,6 @@ import pytest
 from appliance.calibration.apply import (
     apply_calibration,
     calibrated_pitch_mm,
-    flat_field,
     gain_stack,
     undistort_frames,
 )
@@ -25,6 +24,7 @@ from appliance.config import AppConfig
 from appliance.errors import BadInput
 from appliance.hardware.simulated import SimulatedWorld, rig_leds
 from appliance.pipeline.evaluate import accuracy_figures
+from appliance.pipeline.flat_field import flat_field
 from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct
 from appliance.processing import rig_lights
 from appliance.simulation import targets

@@ -1,13 +1,16 @@
 """Using a calibration: calibrated lights and pitch for the pipeline, flat-fielded frames.
 
-Intended wiring (``appliance.processing``)::
+Wiring (``appliance.processing``)::
 
     lights = apply_calibration(rig_lights(config, leds), leds, record)
     pitch = calibrated_pitch_mm(config.rig.pixel_pitch_mm, record)
-    signal = flat_field(frames, gain_stack(record, leds, frames.shape[1:]), ambient=ambient)
-    signal = undistort_frames(signal, record)
+    gains = undistort_frames(gain_stack(record, leds, frames.shape[1:]), record)
+    frames = undistort_frames(frames, record)
+    reconstruct(frames, lights, gains=gains, ...)   # flat-fields after the saturation test
 
-Flat-field first: the gain maps were measured on the sensor's own pixel grid.
+Gain maps were measured on the sensor's own pixel grid, so they are undistorted with the
+frames they correct; dividing the undistorted frames by the undistorted gains equals
+undistorting the flat-fielded frames, up to interpolation.
 """
 
 from __future__ import annotations
@@ -75,28 +78,6 @@ def gain_stack(record: CalibrationRecord, led_numbers: list[int], shape: tuple[i
             )
         gains[k] = led.gain
     return gains
-
-
-def flat_field(frames: np.ndarray, gains: np.ndarray, *, ambient: np.ndarray | None = None) -> np.ndarray:
-    """Frames with ambient removed and each divided by its LED's gain map.
-
-    Parameters
-    ----------
-    frames : (K, H, W) raw values
-    gains : (K, H, W) positive float
-    ambient : (H, W), optional
-        Subtracted before dividing: room light did not come from the LED, so its share of
-        the gain (the LED's lobe) does not apply to it.
-
-    Returns
-    -------
-    (K, H, W) float32 in the frames' units. Saturation must be judged on the raw frames,
-    before this, since dividing moves values off the sensor's full scale.
-    """
-    if gains.shape != frames.shape:
-        raise BadInput(f"gain maps are {gains.shape}, frames {frames.shape}")
-    signal = frames.astype(np.float32) - (0.0 if ambient is None else ambient.astype(np.float32))
-    return signal / gains
 
 
 def undistort_frames(frames: np.ndarray, record: CalibrationRecord) -> np.ndarray:

@@ -16,7 +16,7 @@ import numpy as np
 
 from appliance.errors import BadInput
 from appliance.pipeline.lights import LightSet
-from appliance.pipeline.reconstruct import pixel_grid_mm
+from appliance.camera_frame import pixel_grid_mm
 
 
 

@@ -16,6 +16,7 @@ import dataclasses
 import cv2
 import numpy as np
 
+from appliance.camera_frame import pixel_to_mm
 from appliance.errors import BadInput
 
 VIEW = np.array([0.0, 0.0, 1.0])
@@ -62,12 +63,6 @@ class HighlightObservation:
     normal: np.ndarray
     direction: np.ndarray
     point_mm: np.ndarray | None
-
-
-def pixel_to_mm(col: float, row: float, shape: tuple[int, int], pixel_pitch_mm: float) -> np.ndarray:
-    """Camera-frame ``(x, y)`` mm of an image position; the image centre is x = y = 0, y up."""
-    rows, cols = shape
-    return np.array([(col - (cols - 1) / 2.0) * pixel_pitch_mm, ((rows - 1) / 2.0 - row) * pixel_pitch_mm])
 
 
 def fit_circle(points: np.ndarray) -> tuple[Circle, float]:
@@ -258,7 +253,7 @@ def observe_highlights(
         normal, direction = reflected_direction(highlight, sphere)
         point = None
         if pixel_pitch_mm and centre_z_mm is not None:
-            centre = np.append(pixel_to_mm(sphere.col, sphere.row, image.shape, pixel_pitch_mm), centre_z_mm)
+            centre = np.array([*pixel_to_mm(sphere.col, sphere.row, image.shape, pixel_pitch_mm), centre_z_mm])
             point = centre + radius_mm * normal
         observations.append(HighlightObservation(led, sphere, highlight, normal, direction, point))
     return observations

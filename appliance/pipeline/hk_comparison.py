@@ -18,11 +18,11 @@ from appliance.pipeline.evaluate import angular_error_deg
 from appliance.pipeline.hk import Fresnel, SkinParameters, compare_models
 from appliance.pipeline.lambertian import solve_lambertian
 from appliance.pipeline.lights import LightSet
+from appliance.camera_frame import pixel_grid_mm
 from appliance.pipeline.reconstruct import (
     ReconstructionSettings,
     lights_at,
     make_samples,
-    pixel_grid_mm,
     reconstruct,
 )
 

@@ -20,7 +20,9 @@ import cv2
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from appliance.camera_frame import pixel_grid_mm
 from appliance.errors import BadInput
+from appliance.pipeline.flat_field import flat_field
 from appliance.pipeline.integrate import integrate_normals
 from appliance.pipeline.lambertian import PixelSolution, RejectionSettings, solve_lambertian
 from appliance.pipeline.lights import LightSet, check_not_degenerate
@@ -72,13 +74,6 @@ class Reconstruction:
     fingerprint: np.ndarray | None
     timings_s: dict[str, float]
     figures: dict[str, Any]
-
-
-def pixel_grid_mm(shape: tuple[int, int], pitch: float) -> tuple[np.ndarray, np.ndarray]:
-    rows, cols = shape
-    x = (np.arange(cols) - (cols - 1) / 2.0) * pitch
-    y = ((rows - 1) / 2.0 - np.arange(rows)) * pitch
-    return np.meshgrid(x, y)
 
 
 def check_frames(frames: np.ndarray, ambient: np.ndarray | None, saturation_level: float) -> None:
@@ -311,12 +306,13 @@ def _reconstruct(
     raw = np.asarray(frames, dtype=np.float32)
     ambient_frame = np.zeros(raw.shape[1:], np.float32) if ambient is None else np.asarray(ambient, np.float32)
     check_frames(raw, None if ambient is None else ambient_frame, saturation_level)
-    lit = np.clip(raw - ambient_frame, 0.0, None)
     saturated = raw >= saturation_level
-    if gains is not None:
-        if gains.shape != raw.shape or not np.all(gains > 0):
-            raise BadInput(f"gain maps must be positive and shaped like the frames {raw.shape}, got {gains.shape}")
-        lit /= gains
+    if gains is None:
+        lit = np.clip(raw - ambient_frame, 0.0, None)
+    else:
+        if not np.all(gains > 0):
+            raise BadInput("gain maps must be positive everywhere")
+        lit = np.clip(flat_field(raw, gains, ambient=ambient_frame), 0.0, None)
     shape = raw.shape[1:]
     if mask is None:
         mask = segment_finger(lit)

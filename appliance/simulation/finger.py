@@ -15,6 +15,7 @@ import dataclasses
 import cv2
 import numpy as np
 
+from appliance.camera_frame import pixel_grid_mm
 from appliance.config import SceneConfig
 
 # Normals steeper than this (n_z below cos 85 deg) are rim pixels, hidden from an
@@ -69,17 +70,6 @@ class FingerSurface(Surface):
     ridge_period_mm: float
 
 
-def pixel_coordinates_mm(shape: tuple[int, int], pixel_pitch_mm: float) -> tuple[np.ndarray, np.ndarray]:
-    """Camera-frame ``x`` and ``y`` (mm) of every pixel centre, each ``(H, W)`` float64.
-
-    The image centre maps to x = y = 0; y runs up, against rows.
-    """
-    rows, cols = shape
-    x = (np.arange(cols) - (cols - 1) / 2.0) * pixel_pitch_mm
-    y = ((rows - 1) / 2.0 - np.arange(rows)) * pixel_pitch_mm
-    return np.meshgrid(x, y)
-
-
 def _smooth_noise(shape: tuple[int, int], rng: np.random.Generator, sigma_px: float) -> np.ndarray:
     """Zero-mean, unit-std random field with correlation length ``sigma_px``."""
     field = cv2.GaussianBlur(rng.standard_normal(shape).astype(np.float32), (0, 0), sigma_px)
@@ -88,7 +78,7 @@ def _smooth_noise(shape: tuple[int, int], rng: np.random.Generator, sigma_px: fl
 
 def make_finger(shape: tuple[int, int], pixel_pitch_mm: float, scene: SceneConfig) -> FingerSurface:
     """Build the fingertip described by ``scene`` on a ``shape`` grid of ``pixel_pitch_mm``."""
-    x, y = pixel_coordinates_mm(shape, pixel_pitch_mm)
+    x, y = pixel_grid_mm(shape, pixel_pitch_mm)
     radius = scene.finger_width_mm / 2.0
     top_y = (shape[0] - 1) / 2.0 * pixel_pitch_mm
     tip_centre_y = top_y - scene.tip_offset_mm - radius

@@ -15,7 +15,8 @@ import numpy as np
 from appliance.config import SceneConfig
 from appliance.pipeline.hk import PARAMETER_SETS
 from appliance.pipeline.hk import render as render_hk
-from appliance.simulation.finger import Surface, pixel_coordinates_mm
+from appliance.camera_frame import pixel_grid_mm
+from appliance.simulation.finger import Surface
 
 VIEW = np.array([0.0, 0.0, 1.0])
 
@@ -44,7 +45,7 @@ class Led:
 
 def surface_points_mm(surface: Surface) -> np.ndarray:
     """3D points ``(H, W, 3)`` of the visible surface, mm."""
-    x, y = pixel_coordinates_mm(surface.shape, surface.pixel_pitch_mm)
+    x, y = pixel_grid_mm(surface.shape, surface.pixel_pitch_mm)
     return np.stack([x, y, surface.height_mm], axis=-1)
 
 

@@ -14,7 +14,8 @@ import numpy as np
 
 from appliance.calibration.lens import camera_matrix
 from appliance.config import SceneConfig
-from appliance.simulation.finger import Surface, pixel_coordinates_mm
+from appliance.camera_frame import pixel_grid_mm
+from appliance.simulation.finger import Surface
 from appliance.simulation.render import Led, light_transport
 
 
@@ -58,7 +59,7 @@ def mirror_sphere(
     Surface
         ``mask`` is the sphere's visible disc.
     """
-    x, y = pixel_coordinates_mm(shape, pixel_pitch_mm)
+    x, y = pixel_grid_mm(shape, pixel_pitch_mm)
     cx, cy, cz = centre_mm
     offset = np.stack([x - cx, y - cy], axis=-1) / radius_mm
     radial_sq = np.sum(offset**2, axis=-1)
