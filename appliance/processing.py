@@ -112,7 +112,9 @@ def run_pipeline(data: CaptureData, settings: ReconstructionSettings) -> Reconst
         settings=settings,
     )
     if data.truth and "normals" in data.truth and "mask" in data.truth:
-        result.figures["accuracy"] = accuracy_figures(result.normals, result.depth, result.mask, data.truth)
+        result.figures["accuracy"] = accuracy_figures(
+            result.normals, result.depth, result.mask, data.truth, solved=result.confidence > 0
+        )
     return result
 
 

@@ -8,7 +8,9 @@ from appliance.hardware.simulated import SimulatedWorld
 from appliance.pipeline.evaluate import accuracy_figures
 from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct
 from appliance.processing import rig_lights
-from tests.conftest import render_stack
+from tests.conftest import SMALL_RIG, render_stack
+
+SMALL = {**SMALL_RIG, "simulator": {**SMALL_RIG["simulator"]}}
 
 
 def run(config: AppConfig, nominal_height_mm: float | None = None):
@@ -39,3 +41,23 @@ def test_depth_in_mm_matches_truth_shape():
     _, figures, _ = run(config)
     # Depth spans millimetres of finger curvature; the error is tens of micrometres.
     assert figures["depth_rms_error"] < 0.05, figures
+
+
+@pytest.mark.parametrize("leds", [[1, 3, 5, 7], [1, 2, 4, 5, 7]])
+def test_led_subsets_solve_what_they_light_and_mark_the_rest(leds):
+    config = AppConfig(**{**SMALL, "simulator": {**SMALL["simulator"], "reflectance": "lambertian"}})
+    world = SimulatedWorld.from_config(config)
+    ambient, frames = render_stack(world)
+    truth = world.ground_truth()
+    index = [n - 1 for n in leds]
+    nominal = float(np.median(truth["depth"][truth["mask"]]))
+    # The residual anchor needs redundant values: with 4 or 5 LEDs it yields to the nominal height.
+    result = reconstruct(frames[index], rig_lights(config, leds), bit_depth=world.bit_depth, ambient=ambient,
+                         pixel_pitch_mm=config.rig.pixel_pitch_mm,
+                         settings=ReconstructionSettings(nominal_height_mm=nominal))
+    figures = accuracy_figures(result.normals, result.depth, result.mask, truth, solved=result.confidence > 0)
+    assert figures["solved_share"] > 0.8
+    assert figures["mean_angular_error_deg"] < 3.0, figures
+    unsolved = result.mask & (result.confidence == 0)
+    assert np.isfinite(result.normals[unsolved]).all()  # filled from neighbours, not NaN
+    assert (result.lights_used[unsolved] == 0).all()

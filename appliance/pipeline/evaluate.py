@@ -18,15 +18,27 @@ def depth_error(depth: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> np.nd
 
 
 def accuracy_figures(
-    normals: np.ndarray, depth: np.ndarray, mask: np.ndarray, truth: dict[str, np.ndarray]
+    normals: np.ndarray,
+    depth: np.ndarray,
+    mask: np.ndarray,
+    truth: dict[str, np.ndarray],
+    *,
+    solved: np.ndarray | None = None,
 ) -> dict[str, float]:
-    """Mean and median angular error (degrees) and RMS depth error on the common mask."""
+    """Mean and median angular error (degrees) and RMS depth error on the common mask.
+
+    With ``solved`` (pixels that had a normal of their own, confidence > 0) the angular
+    errors are over those, and ``solved_share`` says what share of the common mask they
+    cover; depth is judged everywhere, since every pixel has one.
+    """
     common = mask & truth["mask"] & np.isfinite(normals).all(axis=-1)
     if not common.any():
         return {"evaluated_pixels": 0}
-    angles = angular_error_deg(normals, truth["normals"], common)
+    judged = common if solved is None else common & solved
+    angles = angular_error_deg(normals, truth["normals"], judged)
     figures = {
-        "evaluated_pixels": int(common.sum()),
+        "evaluated_pixels": int(judged.sum()),
+        "solved_share": float(judged.sum() / common.sum()),
         "mean_angular_error_deg": float(angles.mean()),
         "median_angular_error_deg": float(np.median(angles)),
         "p95_angular_error_deg": float(np.percentile(angles, 95)),

@@ -23,7 +23,7 @@ from threadpoolctl import threadpool_limits
 from appliance.camera_frame import pixel_grid_mm
 from appliance.errors import BadInput
 from appliance.pipeline.flat_field import flat_field
-from appliance.pipeline.integrate import integrate_normals
+from appliance.pipeline.integrate import gradients_from_normals, integrate_normals
 from appliance.pipeline.lambertian import PixelSolution, RejectionSettings, solve_lambertian
 from appliance.pipeline.lights import LightSet, check_not_degenerate
 from appliance.pipeline.mask import segment_finger
@@ -155,12 +155,45 @@ def solve_at_heights(samples: Samples, lights: LightSet, heights: np.ndarray | N
 
 
 def normal_map(solution: PixelSolution, mask: np.ndarray) -> np.ndarray:
-    """``(H, W, 3)`` normals on the mask; unsolved pixels integrate as flat (confidence 0)."""
-    normals_flat = solution.normals
-    normals_flat[~solution.solved] = (0.0, 0.0, 1.0)
+    """``(H, W, 3)`` normals on the mask, unsolved pixels filled from their neighbours.
+
+    A pixel lit by fewer than three usable LEDs (typically the finger's steep sides when
+    few LEDs are used) has no normal of its own. Taking it as flat would bend the depth
+    there; instead its surface gradients are inpainted from the solved pixels around it
+    (OpenCV's Telea method), so the side keeps sloping. Confidence stays 0 there.
+    """
     normals = np.zeros(mask.shape + (3,))
-    normals[mask] = normals_flat
+    normals[mask] = solution.normals
+    unsolved = np.zeros(mask.shape, dtype=bool)
+    unsolved[mask] = ~solution.solved
+    if not unsolved.any():
+        return normals
+    if not solution.solved.any():
+        normals[mask] = (0.0, 0.0, 1.0)
+        return normals
+    p, q = gradients_from_normals(normals)
+    hole = unsolved.astype(np.uint8)
+    p = cv2.inpaint(np.where(mask, p, 0).astype(np.float32), hole, 3, cv2.INPAINT_TELEA)
+    q = cv2.inpaint(np.where(mask, q, 0).astype(np.float32), hole, 3, cv2.INPAINT_TELEA)
+    filled = np.stack([-p, -q, np.ones_like(p)], axis=-1)
+    filled /= np.linalg.norm(filled, axis=-1, keepdims=True)
+    normals[unsolved] = filled[unsolved]
     return normals
+
+
+# The residual fit needs pixels whose solve used at least this many values (two spare).
+MIN_REDUNDANT_LIGHTS = 5
+MIN_REDUNDANT_PIXELS = 500
+
+
+def residual_fit_possible(solution: PixelSolution) -> bool:
+    """Whether enough pixels have redundant values to fix depth's constant by residual.
+
+    With 4 or 5 LEDs, rank rejection leaves at most four values a pixel: one spare value
+    says too little, and the fit lands millimetres off (measured: +5 mm with LEDs 1,3,5,7),
+    so the nominal height is used instead.
+    """
+    return int((solution.lights_used >= MIN_REDUNDANT_LIGHTS).sum()) >= MIN_REDUNDANT_PIXELS
 
 
 def fit_depth_offset(samples: Samples, lights: LightSet, shape_heights: np.ndarray,
@@ -178,7 +211,8 @@ def fit_depth_offset(samples: Samples, lights: LightSet, shape_heights: np.ndarr
 
     def cost(offset: float) -> float:
         solution = solve_at_heights(subset, lights, subset_heights + offset, rejection)
-        ok = solution.solved
+        # Only pixels with redundant values say anything: three values always fit exactly.
+        ok = solution.lights_used >= MIN_REDUNDANT_LIGHTS
         return float(np.median(solution.residual[ok] / np.maximum(solution.albedo[ok], 1e-12)))
 
     ratio = (np.sqrt(5.0) - 1.0) / 2.0
@@ -227,7 +261,7 @@ def coarse_depth(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, ma
         depth = integrate_normals(normal_map(solution, coarse_mask), coarse_mask, pixel_pitch=pitch * factor,
                                   method=settings.integration)
         shape_heights = depth[coarse_mask]
-        if settings.depth_anchor == "residual":
+        if settings.depth_anchor == "residual" and residual_fit_possible(solution):
             offset = fit_depth_offset(samples, lights, shape_heights, rejection,
                                       around_mm=float(np.median(heights - shape_heights)), span_mm=span_mm)
             span_mm = 1.0
