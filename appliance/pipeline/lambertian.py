@@ -129,7 +129,7 @@ def rank_rejection(intensities: np.ndarray, valid: np.ndarray, *, min_lights: in
 
 def _normal_equations(intensities: np.ndarray, valid: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, ...]:
     """The six distinct entries of ``L_v^T L_v`` and the three of ``L_v^T I_v`` per pixel."""
-    weights = valid.astype(float)
+    weights = valid.astype(directions.dtype)
     if directions.ndim == 2:
         # Shared directions: every entry is a (K,) row of light products times the weights.
         lx, ly, lz = directions.T

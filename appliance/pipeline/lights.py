@@ -64,27 +64,29 @@ class LightSet:
         """Unit directions ``(K, 3)`` as seen from the origin."""
         return self.vectors / np.linalg.norm(self.vectors, axis=1, keepdims=True)
 
-    def at_points(self, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def at_points(self, points_mm: np.ndarray, *, dtype: type = np.float64) -> tuple[np.ndarray, np.ndarray]:
         """Per-point light vectors and irradiance factors.
 
         Parameters
         ----------
         points_mm : (N, 3) float
             Surface points in the camera frame, mm.
+        dtype : numpy float type
+            Of the results (the pipeline uses float32: half the memory traffic).
 
         Returns
         -------
-        directions : (3, K, N) float64
+        directions : (3, K, N) ``dtype``
             Unit vectors from each point toward each light, component-major (x, y, z
             planes of K x N) so that the per-pixel solvers stream over contiguous rows.
-        irradiance : (K, N) float64
+        irradiance : (K, N) ``dtype``
             Intensity times, for near lights, the falloff ``(|P| / |P - X|)^2`` (normalised
             so a point at the origin gets 1) and the emission lobe ``(a . -l)^mu``.
         """
         count, pixels = len(self), len(points_mm)
-        directions = np.empty((3, count, pixels))
-        irradiance = np.empty((count, pixels))
-        x, y, z = (np.ascontiguousarray(points_mm[:, i]) for i in range(3))
+        directions = np.empty((3, count, pixels), dtype=dtype)
+        irradiance = np.empty((count, pixels), dtype=dtype)
+        x, y, z = (np.ascontiguousarray(points_mm[:, i], dtype=dtype) for i in range(3))
         for k in range(count):  # K is small (LEDs); the work inside is vectorised over points
             if not self.near[k]:
                 directions[:, k] = self.vectors[k][:, None]

@@ -76,6 +76,15 @@ class Reconstruction:
     figures: dict[str, Any]
 
 
+# Read noise of a typical sensor in raw units; shot noise comes on top of it.
+READ_NOISE_DN = 2.0
+
+
+def ambient_noise_dn(ambient: np.ndarray | float) -> np.ndarray:
+    """Standard deviation (raw units) of a frame at the ambient level: shot and read noise."""
+    return np.sqrt(np.abs(ambient) + READ_NOISE_DN**2)
+
+
 def check_frames(frames: np.ndarray, ambient: np.ndarray | None, saturation_level: float) -> None:
     """Reject stacks that cannot be reconstructed, naming the frame at fault (1-based)."""
     if frames.ndim != 3:
@@ -90,7 +99,7 @@ def check_frames(frames: np.ndarray, ambient: np.ndarray | None, saturation_leve
             raise BadInput(f"frame {k} contains NaN or infinite values")
         sample = frame[::4, ::4]
         # Lit means clearly above the ambient's shot and read noise, not just above it.
-        margin = 5.0 * np.sqrt(np.abs(floor) + 4.0) + 0.01 * saturation_level
+        margin = 5.0 * ambient_noise_dn(floor) + 0.01 * saturation_level
         if np.mean(sample > floor + margin) < 0.01:
             raise BadInput(f"frame {k} is dark: no light above ambient")
         if np.mean(sample >= saturation_level) > 0.5:
@@ -132,18 +141,21 @@ class Samples:
 
 def make_samples(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, mask: np.ndarray,
                  x: np.ndarray, y: np.ndarray, *, noise_scale: float = 1.0) -> Samples:
-    # Three standard deviations of shot and read noise of the ambient level (raw units);
-    # averaging ``noise_scale**2`` pixels divides it by ``noise_scale``.
-    dark_floor = 3.0 * np.sqrt(ambient[mask] + 4.0) / noise_scale
+    # Three standard deviations of the ambient frame's noise (raw units); averaging
+    # ``noise_scale**2`` pixels divides it by ``noise_scale``.
+    dark_floor = (3.0 * ambient_noise_dn(ambient[mask]) / noise_scale).astype(np.float32)
     return Samples(lit[:, mask], saturated[:, mask], dark_floor, x[mask], y[mask])
 
 
 def lights_at(samples: Samples, lights: LightSet, heights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """Light directions ``(K, 3)`` or ``(3, K, N)`` and irradiance ``(K, 1)`` or ``(K, N)``
-    seen from the samples' surface points at ``heights`` (mm; unused for distant lights)."""
+    seen from the samples' surface points at ``heights`` (mm; unused for distant lights).
+
+    float32: the solve is memory-bound, and single precision keeps normals to 1e-5 deg.
+    """
     if not lights.any_near:
-        return lights.vectors, lights.intensities[:, None]
-    return lights.at_points(np.stack([samples.x, samples.y, heights], axis=1))
+        return lights.vectors.astype(np.float32), lights.intensities[:, None].astype(np.float32)
+    return lights.at_points(np.stack([samples.x, samples.y, heights], axis=1), dtype=np.float32)
 
 
 def solve_at_heights(samples: Samples, lights: LightSet, heights: np.ndarray | None,
