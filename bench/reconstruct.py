@@ -67,15 +67,8 @@ def render(scene: dict, size: str) -> tuple[AppConfig, SimulatedWorld, np.ndarra
         simulator=scene["simulator"],
     )
     world = SimulatedWorld.from_config(config)
-    world.all_off()
-    ambient = world.render()
-    frames = []
-    for led in range(1, len(world.leds) + 1):
-        world.all_off()
-        world.set_led(led, 1.0)
-        frames.append(world.render())
-    world.all_off()
-    return config, world, ambient, np.stack(frames)
+    ambient, frames = world.render_sequence()
+    return config, world, ambient, frames
 
 
 def plain_baseline(result, frames, ambient, lights, pitch) -> tuple[np.ndarray, float]:

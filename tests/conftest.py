@@ -60,15 +60,7 @@ def write_config(tmp_path: Path):
 
 def render_stack(world) -> tuple[np.ndarray, np.ndarray]:
     """Ambient frame and one frame per LED of a SimulatedWorld."""
-    world.all_off()
-    ambient = world.render()
-    frames = []
-    for led in range(1, len(world.leds) + 1):
-        world.all_off()
-        world.set_led(led, 1.0)
-        frames.append(world.render())
-    world.all_off()
-    return ambient, np.stack(frames)
+    return world.render_sequence()
 
 
 REPO_ROOT = Path(__file__).resolve().parent.parent

@@ -109,6 +109,19 @@ class SimulatedWorld:
                 light += self.scene.exposure_gain * levels[index] * self._led_transport(int(index))
             return expose(light, bit_depth=self.bit_depth, scene=self.scene, rng=self._rng)
 
+    def render_sequence(self) -> tuple[np.ndarray, np.ndarray]:
+        """Ambient frame ``(H, W)`` and one frame per LED ``(K, H, W)`` at full level,
+        as a capture takes them; the LEDs are left off."""
+        self.all_off()
+        ambient = self.render()
+        frames = []
+        for led in range(1, len(self.leds) + 1):
+            self.all_off()
+            self.set_led(led, 1.0)
+            frames.append(self.render())
+        self.all_off()
+        return ambient, np.stack(frames)
+
     def ground_truth(self) -> dict[str, np.ndarray]:
         surface = self.surface
         mask = surface.mask
