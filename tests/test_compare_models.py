@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -39,28 +41,40 @@ def hk_capture():
     return config, data
 
 
+def rows_by_model(figures: dict, region: str = "all") -> dict:
+    return {row["model"]: row for row in figures["regions"][region]}
+
+
 def test_hk_explains_hk_skin_better_than_lambertian(hk_capture):
     config, data = hk_capture
     truth = data.truth
     comparison = compare_models_on_frames(
-        data.frames, data.lights, bit_depth=data.bit_depth, params=PARAMETER_SET_A, ambient=data.ambient,
-        pixel_pitch_mm=data.pixel_pitch_mm, truth_normals=truth["normals"],
+        data.frames, data.lights, bit_depth=data.bit_depth, parameter_sets={"A": PARAMETER_SET_A},
+        ambient=data.ambient, pixel_pitch_mm=data.pixel_pitch_mm, truth=truth,
         settings=ReconstructionSettings(nominal_height_mm=float(np.median(truth["depth"][truth["mask"]]))),
     )
     figures, maps = comparison.figures, comparison.maps
+    rows = rows_by_model(figures)
+    assert list(rows) == ["lambertian", "hk_model_1_A", "hk_model_2_A"]
     assert figures["compared_pixels"] > 0.9 * figures["mask_pixels"] > 1000
-    assert figures["hk_model_1"]["energy_total"] < 0.1 * figures["lambertian"]["energy_total"]
-    assert figures["hk_model_1"]["fitted_pixels"] > 0.95 * figures["compared_pixels"]
-    errors = figures["angular_error_deg"]
-    assert errors["hk_model_1"]["median"] < 0.5 * errors["lambertian"]["median"]
+    assert rows["hk_model_1_A"]["energy_total"] < 0.1 * rows["lambertian"]["energy_total"]
+    assert rows["lambertian"]["energy_total"] == pytest.approx(
+        figures["parameter_sets"]["A"]["lambertian"]["energy_total"], rel=1e-5)
+    assert figures["parameter_sets"]["A"]["hk_model_1"]["fitted_pixels"] > 0.95 * figures["compared_pixels"]
+    assert rows["hk_model_1_A"]["angular_error_deg"]["median"] < 0.5 * rows["lambertian"]["angular_error_deg"]["median"]
     # sigma_q comes back in fractions of full scale: the scene's 50 times the exposure gain
-    fitted = maps["hk_model_1_status"] == 0
-    assert np.median(maps["hk_model_1_sigma_q"][fitted]) == pytest.approx(50.0 * 0.8, rel=0.1)
-    assert maps["hk_model_2_normals"].shape == truth["normals"].shape
+    fitted = maps["hk_model_1_A_status"] == 0
+    assert np.median(maps["hk_model_1_A_sigma_q"][fitted]) == pytest.approx(50.0 * 0.8, rel=0.1)
+    assert rows["hk_model_1_A"]["sigma_q_above"]["1.0"] > 0.8 * figures["compared_pixels"]
+    assert maps["hk_model_2_A_normals"].shape == truth["normals"].shape
     assert np.isnan(maps["lambertian_albedo"][~comparison.mask]).all()
+    for model in rows:  # each model's depth, on the finger, near the truth
+        depth = maps[f"depth_{model}"]
+        assert np.isfinite(depth[comparison.mask]).all() and np.isnan(depth[~comparison.mask]).all()
+        assert rows[model]["depth_rms_error"] < 0.1
 
 
-def test_compare_models_command_writes_its_folder(hk_capture, tmp_path, write_config, capsys):
+def test_compare_models_command_writes_its_report(hk_capture, tmp_path, write_config, capsys):
     config, data = hk_capture
     capture = tmp_path / "capture"
     capture.mkdir()
@@ -68,19 +82,53 @@ def test_compare_models_command_writes_its_folder(hk_capture, tmp_path, write_co
     config_path = write_config(TINY_HK_RIG)
     out = tmp_path / "comparison"
     code = main(["--config", str(config_path), "compare-models", str(capture), "--out", str(out),
-                 "--leds", "1,2,3,4,6", "--blur", "0.7", "--parameter-set", "B", "--fresnel", "physical"])
+                 "--leds", "1,2,3,4,6", "--blur", "0.7", "--fresnel", "physical"])
     assert code == 0
+    models = ["lambertian", "hk_model_1_A", "hk_model_2_A", "hk_model_1_B", "hk_model_2_B"]
     printed = json.loads(capsys.readouterr().out)
-    assert set(printed["energy_total"]) == {"lambertian", "hk_model_1", "hk_model_2"}
+    assert list(printed["models"]) == models
     summary = json.loads((out / "comparison.json").read_text())
+    figures = summary["figures"]
     assert summary["leds"] == [1, 2, 3, 4, 6] and summary["blur_sigma_px"] == 0.7
-    assert summary["parameter_set"] == "B" and summary["figures"]["model_2_fresnel"] == "physical"
-    assert summary["figures"]["hk_parameters"]["thickness_mm"] == 0.325
-    assert summary["figures"]["sigma_q_thresholds"] == [1.0, 100.0]
-    assert "angular_error_deg" in summary["figures"]
-    for name in ("lambertian_normals", "hk_model_1_normals", "hk_model_1_sigma_q", "hk_model_2_incident_radiance",
-                 "hk_model_1_status", "hk_model_2_energy"):
+    assert summary["parameter_sets"] == ["A", "B"] and figures["model_2_fresnel"] == "physical"
+    assert figures["parameter_sets"]["B"]["hk_parameters"]["thickness_mm"] == 0.325
+    assert figures["sigma_q_thresholds"] == [1.0, 100.0]
+    for region in ("all", "shadowed"):
+        rows = rows_by_model(figures, region)
+        assert list(rows) == models
+        assert rows["hk_model_1_B"]["angular_error_deg"]["median"] > 0
+        assert set(rows["hk_model_2_A"]["sigma_q_above_share"]) == {"1.0", "100.0"}
+    assert all(row["fit_time_s"] > 0 for row in figures["regions"]["all"])
+    shadowed = np.load(out / "shadowed.npy")
+    assert figures["shadowed_pixels"] == shadowed.sum() == rows_by_model(figures, "shadowed")["lambertian"]["pixels"]
+    for name in ("lambertian_normals", "hk_model_1_A_normals", "hk_model_1_B_sigma_q", "hk_model_2_A_sigma_q",
+                 "hk_model_2_B_incident_radiance", "hk_model_1_A_status", "hk_model_2_B_energy",
+                 *(f"depth_{model}" for model in models)):
         assert np.load(out / f"{name}.npy").shape[:2] == data.frames.shape[1:]
+    markdown = (out / "summary.md").read_text()
+    assert markdown.count("| model | set | pixels | total energy | sigma_q > 1 (share) | sigma_q > 100 (share) |") == 2
+    assert "## Shadowed pixels" in markdown and "| hk_model_2 | B |" in markdown
+    histogram = cv2.imread(str(out / "rho_histogram.png"))
+    assert histogram.shape == (480, 960, 3) and histogram.std() > 0
+    picture = cv2.imread(str(out / "side_by_side.png"))
+    height, width = data.frames.shape[1:]
+    assert picture.shape == (2 * height, 5 * width, 3)  # normals and errors of five models
+
+
+def test_compare_models_fits_one_parameter_set_on_request(hk_capture, tmp_path, write_config, capsys):
+    config, data = hk_capture
+    capture = tmp_path / "capture"
+    capture.mkdir()
+    write_capture_folder(capture, dataclasses.replace(data, truth=None))
+    out = tmp_path / "comparison"
+    code = main(["--config", str(write_config(TINY_HK_RIG)), "compare-models", str(capture), "--out", str(out),
+                 "--leds", "1,3,5,7", "--parameter-set", "B"])
+    assert code == 0
+    figures = json.loads((out / "comparison.json").read_text())["figures"]
+    assert list(rows_by_model(figures)) == ["lambertian", "hk_model_1_B", "hk_model_2_B"]
+    assert rows_by_model(figures)["lambertian"]["angular_error_deg"] is None
+    assert cv2.imread(str(out / "side_by_side.png")).shape[:2] == (data.frames.shape[1], 3 * data.frames.shape[2])
+    assert "| lambertian | - |" in (out / "summary.md").read_text()
 
 
 @pytest.mark.parametrize("arguments, message", [

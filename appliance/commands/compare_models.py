@@ -1,8 +1,11 @@
 """``appliance compare-models CAPTURE --out DIR``: HK skin model against Lambertian.
 
 Reproduces the report's comparison offline on one capture (or DiLiGenT folder): the
-Lambertian pipeline, then both HK models fitted per pixel from its solution. ``--leds``
-repeats it with 4, 5 or 7 images, ``--blur`` on blurred images.
+Lambertian pipeline, then both HK models fitted per pixel from its solution, with both
+parameter sets unless ``--parameter-set`` picks one. ``--leds`` repeats it with 4, 5 or 7
+images, ``--blur`` on blurred images. The folder holds ``summary.md`` (the table, over
+all and over shadowed pixels), ``comparison.json``, ``rho_histogram.png``,
+``side_by_side.png``, each model's ``depth_<model>.npy`` and the per-pixel maps.
 """
 
 from __future__ import annotations
@@ -12,14 +15,12 @@ import dataclasses
 import json
 from pathlib import Path
 
-import cv2
-import numpy as np
-
 from appliance import __version__
 from appliance.commands.options import parse_led_list
 from appliance.errors import BadInput
+from appliance.hk_report import compare_capture, write_report
 from appliance.pipeline.hk import PARAMETER_SETS
-from appliance.pipeline.hk_comparison import HK_MIN_LIGHTS, compare_models_on_frames
+from appliance.pipeline.hk_comparison import HK_MIN_LIGHTS
 from appliance.processing import reconstruction_settings
 from appliance.storage.atomic import atomic_folder
 from appliance.storage.capture_folder import read_input_folder
@@ -40,8 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--leds", type=parse_led_list, help="use only these LEDs, e.g. 1,3,5,7 (at least 4)")
     parser.add_argument("--blur", type=float, default=0.0, metavar="SIGMA",
                         help="Gaussian blur of every image first, sigma in pixels (default 0: none)")
-    parser.add_argument("--parameter-set", choices=sorted(PARAMETER_SETS), default="A",
-                        help="HK skin parameters (default A)")
+    parser.add_argument("--parameter-set", choices=sorted(PARAMETER_SETS),
+                        help="HK skin parameters to fit (default: each set, A and B)")
     parser.add_argument("--fresnel", choices=("report", "physical"), default="report",
                         help="T12*T21 of Model 2: the report's (1-R^2)(1-R^2) or the physical (1-R)(1-R)")
     parser.add_argument("--sigma-q-thresholds", type=parse_thresholds, default=[1.0, 100.0], metavar="T1,T2",
@@ -63,23 +64,15 @@ def run(args: argparse.Namespace, config_loader) -> int:
         data = data.select_leds(args.leds)
     if len(data.led_numbers) < HK_MIN_LIGHTS:
         raise BadInput(f"the HK model has 4 unknowns per pixel and needs at least 4 LEDs, got {data.led_numbers}")
-    frames, ambient = data.frames, data.ambient
-    if args.blur > 0:
-        frames = np.stack([blurred(frame, args.blur) for frame in frames])
-        ambient = None if ambient is None else blurred(ambient, args.blur)
-    truth = data.truth or {}
-    comparison = compare_models_on_frames(
-        frames,
-        data.lights,
-        bit_depth=data.bit_depth,
-        params=PARAMETER_SETS[args.parameter_set],
+    labels = [args.parameter_set] if args.parameter_set else sorted(PARAMETER_SETS)
+    settings = reconstruction_settings(config.pipeline)
+    comparison = compare_capture(
+        data,
+        parameter_sets={label: PARAMETER_SETS[label] for label in labels},
+        settings=settings,
         fresnel=args.fresnel,
-        ambient=ambient,
-        pixel_pitch_mm=data.pixel_pitch_mm,
-        mask=data.mask,
-        settings=reconstruction_settings(config.pipeline),
         sigma_q_thresholds=args.sigma_q_thresholds,
-        truth_normals=truth.get("normals"),
+        blur_px=args.blur,
     )
     summary = {
         "software": f"fingerprint-appliance {__version__}",
@@ -87,36 +80,31 @@ def run(args: argparse.Namespace, config_loader) -> int:
         "capture": str(args.folder),
         "leds": data.led_numbers,
         "blur_sigma_px": args.blur,
-        "parameter_set": args.parameter_set,
+        "parameter_sets": labels,
         "light_model": "near" if data.lights.any_near else "distant",
-        "pipeline": dataclasses.asdict(reconstruction_settings(config.pipeline)),
+        "pipeline": dataclasses.asdict(settings),
         "figures": comparison.figures,
     }
     with atomic_folder(args.out) as folder:
-        for name, image in comparison.maps.items():
-            np.save(folder / f"{name}.npy", image)
-        (folder / "comparison.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+        write_report(folder, comparison, summary, (data.truth or {}).get("normals"))
     print(json.dumps(headline(comparison.figures, args.out), indent=2))
     return 0
 
 
-def blurred(image: np.ndarray, sigma_px: float) -> np.ndarray:
-    """Gaussian blur in float32; the values keep their bit depth's scale."""
-    return cv2.GaussianBlur(image.astype(np.float32), (0, 0), sigma_px)
-
-
 def headline(figures: dict, out: Path) -> dict:
-    """The figures a person reads first: energies, sigma_q counts, fitted pixels."""
-    models = ("lambertian", "hk_model_1", "hk_model_2")
-    report = {
+    """The figures a person reads first: per model, total energy, sigma_q counts and
+    median angular error (None without truth)."""
+    return {
         "out": str(out),
         "compared_pixels": figures["compared_pixels"],
-        "energy_total": {name: figures[name]["energy_total"] for name in models},
-        "fitted_pixels": {name: figures[name]["fitted_pixels"] for name in models[1:]},
-        "sigma_q_above": {name: figures[name]["sigma_q_above"] for name in models[1:]},
+        "shadowed_pixels": figures["shadowed_pixels"],
+        "models": {
+            row["model"]: {
+                "energy_total": row["energy_total"],
+                "sigma_q_above": row["sigma_q_above"],
+                "median_angular_error_deg": (row["angular_error_deg"] or {}).get("median"),
+                "fit_time_s": row["fit_time_s"],
+            }
+            for row in figures["regions"]["all"]
+        },
     }
-    if "angular_error_deg" in figures:
-        report["median_angular_error_deg"] = {
-            name: (errors or {}).get("median") for name, errors in figures["angular_error_deg"].items()
-        }
-    return report

@@ -13,7 +13,7 @@ section 3), as pure numpy over N pixels and K lights. Modules:
 """
 
 from appliance.pipeline.hk.chart import gradients_from_normals, normals_from_gradients, spherical_angles
-from appliance.pipeline.hk.comparison import ModelComparison, compare_models
+from appliance.pipeline.hk.comparison import ModelComparison, compare_models, rho_histograms
 from appliance.pipeline.hk.energy import energy, energy_derivatives, lambertian_energy
 from appliance.pipeline.hk.fit import FitStatus, HKFit, fit_hk
 from appliance.pipeline.hk.model import equivalent_sigma_q, light_amplitude, radiance_jet, reflected_radiance, render
@@ -50,5 +50,6 @@ __all__ = [
     "radiance_jet",
     "reflected_radiance",
     "render",
+    "rho_histograms",
     "spherical_angles",
 ]

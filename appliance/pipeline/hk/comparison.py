@@ -111,7 +111,7 @@ def compare_models(
             },
             "normal_change_deg": _angle_figures(fit.normals, lambertian_normals, ~fit.fallback),
         }
-    figures["rho_histogram"] = _rho_histograms(
+    figures["rho_histogram"] = rho_histograms(
         {"lambertian": lambertian_rho, **{name: fit.rho for name, fit in fits.items()}}, histogram_bins
     )
     return ModelComparison(lambertian_energy=lambertian, fits=fits, figures=figures)
@@ -137,7 +137,11 @@ def _angle_figures(normals: np.ndarray, reference: np.ndarray, pixels: np.ndarra
     return {"median": float(np.median(angles)), "p95": float(np.percentile(angles, 95)), "max": float(angles.max())}
 
 
-def _rho_histograms(albedos: dict[str, np.ndarray], bins: int) -> dict:
+def rho_histograms(albedos: dict[str, np.ndarray], bins: int = 32) -> dict:
+    """Histograms of each model's albedo on shared bins from 0 to the 99.5th percentile.
+
+    Returns ``{"edges": [bins + 1 floats], name: [bins counts], ...}``, JSON-ready.
+    """
     finite = np.concatenate([rho[np.isfinite(rho)] for rho in albedos.values()])
     top = float(np.percentile(finite, 99.5)) if finite.size else 1.0
     edges = np.linspace(0.0, top if top > 0 else 1.0, bins + 1)
