@@ -23,6 +23,7 @@ from appliance.pipeline.integrate import integrate_normals
 from appliance.pipeline.lambertian import initial_validity, solve_lambertian
 from appliance.pipeline.lights import LightSet
 from appliance.pipeline.reconstruct import (
+    Reconstruction,
     ReconstructionSettings,
     lights_at,
     make_samples,
@@ -115,6 +116,8 @@ def compare_models_on_frames(
     -------
     FrameComparison
     """
+    if not parameter_sets:
+        raise ValueError("parameter_sets is empty: name at least one HK parameter set")
     clock = time.perf_counter()
     lambertian_run = reconstruct(frames, lights, bit_depth=bit_depth, ambient=ambient,
                                  pixel_pitch_mm=pixel_pitch_mm, mask=mask, settings=settings)
@@ -215,7 +218,7 @@ def _on_image(values: np.ndarray, where: np.ndarray) -> np.ndarray:
     return image
 
 
-def _depth(normals: np.ndarray, lambertian_run, pitch: float, method: str) -> np.ndarray:
+def _depth(normals: np.ndarray, lambertian_run: Reconstruction, pitch: float, method: str) -> np.ndarray:
     """A model's normals integrated on the finger mask, float32, at the pipeline's height.
 
     Mask pixels the comparison left out keep the pipeline's normals; the constant of
