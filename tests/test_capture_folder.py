@@ -136,3 +136,16 @@ def test_cli_reconstruct_bad_folder_exits_2_without_traceback(tmp_path):
     assert done.returncode == 2, done.stderr
     assert "led2.png is missing" in done.stderr and "Traceback" not in done.stderr
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("value, message", [("one", "counted from 1"), (0, "counted from 1"), (True, "counted from 1")])
+def test_led_numbers_must_count_from_one(tmp_path, value, message):
+    leds = [{"image": f"led{k}.png", "direction": d, "led": value if k == 2 else k} for k, d in enumerate(DIRECTIONS, 1)]
+    with pytest.raises(BadInput, match=message):
+        read_capture_folder(make_folder(tmp_path / "c", leds=leds))
+
+
+def test_an_led_listed_twice_is_refused(tmp_path):
+    leds = [{"image": f"led{k}.png", "direction": d, "led": 1 if k == 3 else k} for k, d in enumerate(DIRECTIONS, 1)]
+    with pytest.raises(BadInput, match="LED 1 appears twice"):
+        read_capture_folder(make_folder(tmp_path / "c", leds=leds))

@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import json
-import math
 import os
 import shutil
 import uuid
@@ -31,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from appliance.errors import BadInput
+from appliance import validation
 from appliance.storage.atomic import atomic_folder
 
 RECORD_FORMAT = "fingerprint-calibration"
@@ -155,14 +155,6 @@ def write_record(folder: Path, record: CalibrationRecord, *, replace: bool = Fal
         shutil.rmtree(retired, ignore_errors=True)
 
 
-def _number(value: Any, *, what: str, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise BadInput(f"{RECORD_FILE}: {what} must be a number, got {value!r}")
-    if positive and value <= 0:
-        raise BadInput(f"{RECORD_FILE}: {what} must be positive, got {value!r}")
-    return float(value)
-
-
 def _array(value: Any, shape: tuple[int, ...], *, what: str) -> np.ndarray:
     try:
         array = np.array(value, dtype=float)
@@ -215,7 +207,9 @@ def read_record(folder: Path) -> CalibrationRecord:
     if not isinstance(created, str):
         raise BadInput(f"{RECORD_FILE} needs created_utc, a UTC time like 2026-01-01T12:00:00Z")
     shape = _optional(meta, "image_shape", lambda v: tuple(int(n) for n in _array(v, (2,), what="image_shape")))
-    pitch = _optional(meta, "pixel_pitch_mm", lambda v: _number(v, what="pixel_pitch_mm", positive=True))
+    pitch = _optional(
+        meta, "pixel_pitch_mm", lambda v: validation.number(v, what=f"{RECORD_FILE}: pixel_pitch_mm", positive=True)
+    )
     lens = meta.get("lens") or {}
     if not isinstance(lens, dict):
         raise BadInput(f"{RECORD_FILE}: lens must be an object")
@@ -223,7 +217,9 @@ def read_record(folder: Path) -> CalibrationRecord:
     distortion = _optional(lens, "distortion", lambda v: _array(v, (5,), what="lens.distortion"))
     if (matrix is None) != (distortion is None):
         raise BadInput(f"{RECORD_FILE}: lens needs both camera_matrix and distortion")
-    rms = _optional(lens, "reprojection_rms_px", lambda v: _number(v, what="lens.reprojection_rms_px"))
+    rms = _optional(
+        lens, "reprojection_rms_px", lambda v: validation.number(v, what=f"{RECORD_FILE}: lens.reprojection_rms_px")
+    )
     entries = meta.get("leds")
     if not isinstance(entries, list):
         raise BadInput(f"{RECORD_FILE}: leds must be a list")
@@ -242,9 +238,13 @@ def read_record(folder: Path) -> CalibrationRecord:
             led=number,
             direction=direction,
             position_mm=_optional(entry, "position_mm", lambda v: _array(v, (3,), what=f"{what} position_mm")),
-            position_rms_mm=_optional(entry, "position_rms_mm", lambda v: _number(v, what=f"{what} position_rms_mm")),
+            position_rms_mm=_optional(
+                entry, "position_rms_mm", lambda v: validation.number(v, what=f"{RECORD_FILE}: {what} position_rms_mm")
+            ),
             relative_intensity=_optional(
-                entry, "relative_intensity", lambda v: _number(v, what=f"{what} relative_intensity", positive=True)
+                entry,
+                "relative_intensity",
+                lambda v: validation.number(v, what=f"{RECORD_FILE}: {what} relative_intensity", positive=True),
             ),
             gain=_optional(entry, "gain", lambda v: _read_gain(folder, v, shape, what=what)),
         )

@@ -383,11 +383,13 @@ def _reconstruct(
     timings["normals"] = time.perf_counter() - clock
     clock = time.perf_counter()
     depth = integrate_normals(normals, mask, pixel_pitch=pitch, method=settings.integration)
-    # The constant: that of the near-light depth where there is one, else the nominal height.
+    # The constant: that of the near-light depth where there is one, else the nominal
+    # height (in mm, so only where depth is in mm; depth in pixels keeps median zero).
     if heights is not None:
         depth += float(np.mean(heights - depth[mask]))
     else:
-        depth += settings.nominal_height_mm - float(np.median(depth[mask]))
+        nominal = settings.nominal_height_mm if pixel_pitch_mm is not None else 0.0
+        depth += nominal - float(np.median(depth[mask]))
     timings["integration"] = time.perf_counter() - clock
 
     clock = time.perf_counter()

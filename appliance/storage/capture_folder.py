@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +16,7 @@ import numpy as np
 
 from appliance.calibration.record import CalibrationRecord, read_record, write_record
 from appliance.errors import BadInput
+from appliance.validation import number
 from appliance.pipeline.lights import LightSet
 
 CAPTURE_FORMAT = "fingerprint-capture"
@@ -87,16 +87,6 @@ def _vector(value: Any, *, what: str) -> np.ndarray:
     return vector
 
 
-def _number(value: Any, *, what: str, positive: bool = False, minimum: float | None = None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise BadInput(f"{what} must be a number, got {value!r}")
-    if positive and value <= 0:
-        raise BadInput(f"{what} must be positive, got {value!r}")
-    if minimum is not None and value < minimum:
-        raise BadInput(f"{what} must be at least {minimum}, got {value!r}")
-    return float(value)
-
-
 def _stack(images: list[np.ndarray], names: list[str]) -> np.ndarray:
     shapes = {image.shape for image in images}
     if len(shapes) > 1:
@@ -151,7 +141,7 @@ def read_capture_folder(folder: Path) -> CaptureData:
         raise BadInput(f"capture.json needs at least 3 LEDs, has {count}")
     pitch = meta.get("pixel_pitch_mm")
     if pitch is not None:
-        pitch = _number(pitch, what="pixel_pitch_mm", positive=True)
+        pitch = number(pitch, what="pixel_pitch_mm", positive=True)
 
     vectors, near, intensities, anisotropy, images, names, numbers = [], [], [], [], [], [], []
     for position, led in enumerate(leds, start=1):
@@ -172,9 +162,14 @@ def read_capture_folder(folder: Path) -> CaptureData:
                 raise BadInput(f"{what} position_mm must lie above the reference plane (z > 0), got {vector.tolist()}")
             vectors.append(vector)
         near.append(has_position)
-        intensities.append(_number(led.get("intensity", 1.0), what=f"{what} intensity", positive=True))
-        anisotropy.append(_number(led.get("anisotropy", 0.0), what=f"{what} anisotropy", minimum=0.0))
-        numbers.append(int(led.get("led", position)))
+        intensities.append(number(led.get("intensity", 1.0), what=f"{what} intensity", positive=True))
+        anisotropy.append(number(led.get("anisotropy", 0.0), what=f"{what} anisotropy", minimum=0.0))
+        led_number = led.get("led", position)
+        if isinstance(led_number, bool) or not isinstance(led_number, int) or led_number < 1:
+            raise BadInput(f"{what}: 'led' must be the LED's number, counted from 1, got {led_number!r}")
+        if led_number in numbers:
+            raise BadInput(f"{what}: LED {led_number} appears twice in capture.json")
+        numbers.append(led_number)
         name = _safe_name(folder, led["image"], what=what)
         names.append(name)
         images.append(read_image(folder / name, what=what))
