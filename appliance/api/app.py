@@ -15,7 +15,7 @@ from appliance.service.capture_service import CaptureService
 
 
 def document_led_count(app: FastAPI, led_count: int) -> None:
-    """Put this rig's LED count into the schema, so that it documents what is accepted."""
+    """Put the ring's LED count into the schema, so that it documents what is accepted."""
     generate = app.openapi
 
     def openapi() -> dict:
@@ -49,7 +49,7 @@ def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI
     install_problem_handlers(app)
     for module in (service_routes, captures, downloads, calibration_routes, docs_routes):
         app.include_router(module.router)
-    document_led_count(app, service.leds.led_count)
+    document_led_count(app, service.config.rig.leds.count)
     app.add_middleware(BodyLimit, max_bytes=service.config.api.max_body_bytes)
     app.add_middleware(RequestLog)  # added last, so it is outermost and logs even refused bodies
     return app

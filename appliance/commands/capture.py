@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from appliance.capture.led_selection import select_leds
 from appliance.capture.sequencer import run_capture
 from appliance.commands.options import parse_led_list
 from appliance.hardware.registry import build_rig
@@ -26,8 +27,8 @@ def run(args: argparse.Namespace, config_loader) -> int:
         from appliance.errors import BadInput
 
         raise BadInput(f"{args.out} exists already; choose a new folder")
+    led_numbers = select_leds(args.leds, config.rig.leds)
     leds, camera = build_rig(config)
-    led_numbers = args.leds or list(range(1, leds.led_count + 1))
     with leds, camera:
         captured = run_capture(
             leds,

@@ -15,9 +15,10 @@ import time
 from typing import Any
 
 from appliance import __version__
+from appliance.capture.led_selection import select_leds
 from appliance.capture.sequencer import run_capture
 from appliance.config import AppConfig
-from appliance.errors import ApplianceError, BadInput, Cancelled, ExposureUnsupported, NotFound, QueueFull, RigBusy
+from appliance.errors import ApplianceError, Cancelled, ExposureUnsupported, NotFound, QueueFull, RigBusy
 from appliance.hardware.interfaces import Camera, LedController
 from appliance.processing import capture_data, installed_calibration, reconstruction_settings, write_result_folder
 from appliance.service.jobs import FINAL_STATES, CaptureRequest, Job, utc_now
@@ -211,15 +212,7 @@ class CaptureService:
 
     # -- jobs -----------------------------------------------------------------
     def submit(self, request: CaptureRequest) -> Job:
-        count = self.leds.led_count
-        if request.leds is not None:
-            wrong = [n for n in request.leds if not 1 <= n <= count]
-            if wrong:
-                raise BadInput(f"LED {wrong[0]} does not exist; the ring has LEDs 1 to {count}")
-            if len(set(request.leds)) < 3:
-                raise BadInput("a capture needs at least 3 distinct LEDs")
-            if len(set(request.leds)) != len(request.leds):
-                raise BadInput("each LED may appear once in a capture")
+        select_leds(request.leds, self.config.rig.leds)
         if self.rig_state == "fault":
             raise RigBusy(f"the rig has a fault: {self.fault['detail'] if self.fault else 'unknown'}")
         if self._stopping.is_set():
@@ -313,7 +306,7 @@ class CaptureService:
         self.current = job
         job.state, job.started = "running", utc_now()
         self.rig_state = "capturing"
-        led_numbers = job.request.leds or list(range(1, self.leds.led_count + 1))
+        led_numbers = select_leds(job.request.leds, self.config.rig.leds)
         started = time.perf_counter()
         try:
             if job.request.exposure_us is not None:
