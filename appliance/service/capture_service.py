@@ -155,8 +155,7 @@ class CaptureService:
 
     def _open_hardware(self) -> bool:
         try:
-            self.leds.open()
-            self.camera.open()
+            self._open_devices()
         except ApplianceError as exc:
             self.rig_state = "fault"
             self.fault = {"type": exc.problem_type, "detail": exc.detail}
@@ -169,13 +168,26 @@ class CaptureService:
         self.rig_state, self.fault = "idle", None
         return True
 
+    def _open_devices(self) -> None:
+        """Open the LEDs, then the camera; a failed camera leaves the LEDs closed, ready for a retry."""
+        self.leds.open()
+        try:
+            self.camera.open()
+        except BaseException:
+            self._close_device(self.leds)
+            raise
+
     def _close_hardware(self) -> None:
         """LEDs off and released (``close`` switches them off), camera released."""
         for device in (self.leds, self.camera):
-            try:
-                device.close()
-            except Exception:
-                log.exception("closing %s failed", device.name)
+            self._close_device(device)
+
+    @staticmethod
+    def _close_device(device: LedController | Camera) -> None:
+        try:
+            device.close()
+        except Exception:
+            log.exception("closing %s failed", device.name)
 
     def _retention_due(self) -> None:
         now = time.monotonic()

@@ -102,7 +102,12 @@ class ControllerLink:
     # Public API --------------------------------------------------------------------------
 
     def open(self) -> Info:
-        """Connect, handshake and start heartbeats; raises ``ControllerUnavailable``."""
+        """Connect, handshake and start heartbeats; raises ``ControllerUnavailable``.
+
+        Opening a link that is open already reconnects it with one keeper thread: the
+        previous keeper is stopped first, or every retried open would leave one behind.
+        """
+        self._stop_keeper()
         with self._lock:
             self._stop.clear()
             try:
@@ -119,13 +124,16 @@ class ControllerLink:
 
     def close(self) -> None:
         """Stop heartbeats and release the transport."""
+        self._stop_keeper()
+        with self._lock:
+            self.transport.close()
+            self.state = LinkState.CLOSED
+
+    def _stop_keeper(self) -> None:
         self._stop.set()
         if self._keeper is not None:
             self._keeper.join()
             self._keeper = None
-        with self._lock:
-            self.transport.close()
-            self.state = LinkState.CLOSED
 
     def request(self, message: Request, *, fallback: Request | None = None) -> tuple[Ack, float]:
         """Send ``message`` and return its ACK with the instant it arrived.

@@ -1,0 +1,68 @@
+"""Retried opens of the rig leave no heartbeat threads behind."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+from led_helpers import FAST_LINK
+
+from appliance.config import AppConfig
+from appliance.errors import CameraUnavailable
+from appliance.hardware.emulator import FirmwareIdentity, PtyFirmwareEmulator
+from appliance.hardware.interfaces import Camera
+from appliance.hardware.protocol_leds import ProtocolLedController, SerialTransport
+from tests.conftest import SMALL_RIG, deep_merge, private_state
+from tests.inprocess_server import build_service
+
+
+def keeper_threads() -> int:
+    return sum(thread.name == "led-link" for thread in threading.enumerate())
+
+
+class AbsentCamera(Camera):
+    """A camera whose every open fails, as when it is unplugged."""
+
+    name = "absent"
+    bit_depth = 8
+    shape = (4, 4)
+
+    def open(self) -> None:
+        raise CameraUnavailable("no camera on /dev/video0")
+
+    def close(self) -> None:
+        pass
+
+    def grab(self, *, not_before_s: float, timeout_s: float):
+        raise AssertionError("never opened")
+
+
+@pytest.fixture
+def emulator():
+    with PtyFirmwareEmulator(FirmwareIdentity(led_count=7)) as emulator:
+        yield emulator
+
+
+def test_opening_an_open_link_keeps_one_keeper_thread(emulator):
+    controller = ProtocolLedController(SerialTransport(emulator.port), FAST_LINK)
+    before = keeper_threads()
+    try:
+        for _ in range(3):
+            controller.open()
+        assert keeper_threads() == before + 1
+        assert controller.status()["link"] == "up"
+    finally:
+        controller.close()
+    assert keeper_threads() == before
+
+
+def test_a_failing_camera_open_closes_the_leds_before_the_retry(emulator, tmp_path):
+    config = AppConfig(**deep_merge(deep_merge(SMALL_RIG, private_state(tmp_path)),
+                                    {"leds": {"backend": "serial", "port": emulator.port}}))
+    service = build_service(config, camera=AbsentCamera())
+    before = keeper_threads()
+    for _ in range(3):
+        assert not service._open_hardware()
+        assert service.fault["type"] == "camera_unavailable"
+        assert service.leds.status()["link"] == "closed"
+    assert keeper_threads() == before
