@@ -13,6 +13,7 @@ from __future__ import annotations
 import datetime as dt
 import io
 import json
+import logging
 import os
 import re
 import shutil
@@ -25,6 +26,8 @@ import numpy as np
 from appliance.calibration.record import read_record
 from appliance.errors import BadInput, InvalidCalibration, NotFound
 from appliance.storage.atomic import atomic_folder
+
+log = logging.getLogger(__name__)
 
 GAIN_MAP_NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 DOCUMENT = "calibration.json"
@@ -46,10 +49,25 @@ def parse_gain_map(name: str, data: bytes, shape: tuple[int, int]) -> np.ndarray
     return array.astype(np.float32)
 
 
+def parse_stamp(stamp: Any) -> dt.datetime:
+    """The ``installed`` instant of a document; one without a time zone is UTC, as we write it."""
+    try:
+        instant = dt.datetime.fromisoformat(stamp)
+    except (TypeError, ValueError):
+        raise InvalidCalibration(f"the installed {DOCUMENT} has 'installed': {stamp!r}, not an ISO 8601 "
+                                 "instant; install a calibration again") from None
+    return instant if instant.tzinfo is not None else instant.replace(tzinfo=dt.timezone.utc)
+
+
 def check_document(document: Any) -> dict[str, Any]:
     if not isinstance(document, dict):
         raise InvalidCalibration("the calibration document must be a JSON object")
     return document
+
+
+def new_version_stamp() -> str:
+    """A version folder's name: its creation instant, then a random suffix."""
+    return f"{dt.datetime.now(dt.timezone.utc):%Y%m%dT%H%M%S%fZ}-{uuid.uuid4().hex[:6]}"
 
 
 class CalibrationStore:
@@ -62,8 +80,11 @@ class CalibrationStore:
 
     def _read_installed(self) -> dt.datetime | None:
         try:
-            return dt.datetime.fromisoformat(self.current()["installed"])
+            return parse_stamp(self.current()["installed"])
         except NotFound:
+            return None
+        except InvalidCalibration as exc:  # reported by GET /v1/calibration; the daemon still starts
+            log.warning("%s", exc.detail)
             return None
 
     def _remove_unused(self) -> None:
@@ -79,13 +100,16 @@ class CalibrationStore:
         """The installed document, with ``installed``, ``age_s`` and ``gain_maps`` names."""
         path = self.link / DOCUMENT
         try:
-            document = json.loads(path.read_text(encoding="utf-8"))
+            document = check_document(json.loads(path.read_text(encoding="utf-8")))
         except FileNotFoundError:
             raise NotFound("no calibration is installed") from None
+        except (ValueError, InvalidCalibration) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+            raise InvalidCalibration(
+                f"the installed {DOCUMENT} is damaged ({exc}); install a calibration again") from None
         # ``appliance calibrate`` writes the record in place, without an ``installed`` stamp.
         stamp = document.get("installed") or dt.datetime.fromtimestamp(
             path.stat().st_mtime, dt.timezone.utc).isoformat()
-        age_s = (dt.datetime.now(dt.timezone.utc) - dt.datetime.fromisoformat(stamp)).total_seconds()
+        age_s = (dt.datetime.now(dt.timezone.utc) - parse_stamp(stamp)).total_seconds()
         gain_maps = sorted(p.stem for p in self.link.glob("*.npy"))
         return {"document": document, "installed": stamp, "age_s": round(age_s, 3), "gain_maps": gain_maps}
 
@@ -97,8 +121,7 @@ class CalibrationStore:
     def install(self, document: Any, gain_maps: dict[str, np.ndarray]) -> dict[str, Any]:
         """Install a checked document and gain maps atomically; the previous one is removed."""
         document = {**check_document(document), "installed": dt.datetime.now(dt.timezone.utc).isoformat()}
-        previous = self.link.resolve() if self.link.is_symlink() else None
-        stamp = f"{dt.datetime.now(dt.timezone.utc):%Y%m%dT%H%M%S%fZ}-{uuid.uuid4().hex[:6]}"
+        stamp = new_version_stamp()
         with atomic_folder(self.versions / stamp) as folder:
             (folder / DOCUMENT).write_text(json.dumps(document, indent=2), encoding="utf-8")
             for name, array in gain_maps.items():
@@ -109,8 +132,23 @@ class CalibrationStore:
                 raise InvalidCalibration(exc.detail) from None
         temporary_link = self.link.parent / f"{LINK_PREFIX}{uuid.uuid4().hex[:8]}"
         os.symlink(Path("calibrations") / stamp, temporary_link)
+        previous = self._previous_version()
         os.replace(temporary_link, self.link)
         if previous is not None and previous.name != stamp:
             shutil.rmtree(previous, ignore_errors=True)
-        self._installed = dt.datetime.fromisoformat(document["installed"])
+        self._installed = parse_stamp(document["installed"])
         return self.current()
+
+    def _previous_version(self) -> Path | None:
+        """The version folder the link points to, to remove once the new one is installed.
+
+        ``appliance calibrate`` writes a real folder where the link goes; a link cannot
+        replace a folder in one rename, so that folder is first moved among the versions.
+        """
+        if self.link.is_symlink():
+            return self.link.resolve()
+        if self.link.is_dir():
+            aside = self.versions / new_version_stamp()
+            os.rename(self.link, aside)
+            return aside
+        return None

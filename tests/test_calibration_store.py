@@ -1,0 +1,63 @@
+"""The installed calibration: replacing a folder ``appliance calibrate`` wrote, and damaged documents."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+
+import numpy as np
+import pytest
+import httpx
+
+from appliance.calibration.record import CalibrationRecord, write_record
+from appliance.errors import InvalidCalibration
+from appliance.storage.calibration import DOCUMENT, CalibrationStore
+from tests.inprocess_server import build_service, serving
+
+SHAPE = (240, 320)  # the small rig's camera
+
+
+def document(pixel_pitch_mm: float) -> dict:
+    return {"format": "fingerprint-calibration", "version": 1, "created_utc": "2026-12-12T10:00:00Z",
+            "pixel_pitch_mm": pixel_pitch_mm, "leds": [{"led": 1, "gain": "gain_led1.npy"}]}
+
+
+def write_calibrate_folder(state_dir) -> None:
+    """What ``appliance calibrate`` leaves in the store: a real folder, no link."""
+    write_record(state_dir / "calibration", CalibrationRecord(created_utc="2026-12-11T09:00:00Z", pixel_pitch_mm=0.05))
+
+
+def test_install_replaces_a_folder_written_by_calibrate(tmp_path):
+    write_calibrate_folder(tmp_path)
+    store = CalibrationStore(tmp_path)
+    installed = store.install(document(0.064), {"gain_led1": np.ones(SHAPE, np.float32)})
+    assert installed["document"]["pixel_pitch_mm"] == 0.064
+    assert store.link.is_symlink()
+    assert [p.name for p in store.versions.iterdir()] == [store.link.resolve().name]  # the old record is gone
+
+
+@pytest.mark.parametrize("text", ["{not json", "[1, 2]", json.dumps({**document(0.064), "installed": "yesterday"})],
+                         ids=["invalid-json", "not-an-object", "installed-not-iso"])
+def test_a_damaged_document_is_an_invalid_calibration(tmp_path, text):
+    write_calibrate_folder(tmp_path)
+    (tmp_path / "calibration" / DOCUMENT).write_text(text, encoding="utf-8")
+    store = CalibrationStore(tmp_path)  # the daemon still starts
+    assert store.age_s() is None
+    with pytest.raises(InvalidCalibration, match="damaged|not an ISO 8601"):
+        store.current()
+
+
+def test_the_api_reports_a_damaged_calibration_and_replaces_a_calibrate_folder(small_config):
+    state_dir = small_config.store.path
+    write_calibrate_folder(state_dir)
+    (state_dir / "calibration" / DOCUMENT).write_text("{not json", encoding="utf-8")
+    with serving(build_service(small_config)) as base, httpx.Client(base_url=base, timeout=30) as client:
+        damaged = client.get("/v1/calibration")
+        assert damaged.status_code == 422 and damaged.json()["type"].endswith("/invalid_calibration")
+        buffer = io.BytesIO()
+        np.save(buffer, np.ones(SHAPE, np.float32))
+        body = {"document": document(0.064), "gain_maps": {"gain_led1": base64.b64encode(buffer.getvalue()).decode()}}
+        installed = client.put("/v1/calibration", json=body)
+        assert installed.status_code == 200, installed.text
+        assert client.get("/v1/calibration").json()["document"]["pixel_pitch_mm"] == 0.064
