@@ -200,6 +200,14 @@ class ExposureUnsupported(BadInput):
     title = "The camera has no exposure control"
 
 
+class PipelineCrashed(ApplianceError):
+    """The reconstruction process died (killed, out of memory) before it answered."""
+
+    problem_type = "pipeline_crashed"
+    title = "Reconstruction process crashed"
+    status = 500
+
+
 class HardwareThreadDead(ApplianceError):
     """The thread that owns the hardware stopped or is stuck; systemd's watchdog will act."""
 

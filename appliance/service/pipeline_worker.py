@@ -13,17 +13,13 @@ import multiprocessing
 import os
 import threading
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import Any, NoReturn
 
-from appliance.errors import Cancelled
+from appliance.errors import Cancelled, PipelineCrashed
 from appliance.processing import run_pipeline
 
 POLL_S = 0.05
 WORKER_NICENESS = 10
-
-
-class PipelineCrashed(RuntimeError):
-    """The worker process died (killed, out of memory) before it answered."""
 
 
 def _serve(connection: Connection) -> None:
@@ -73,12 +69,20 @@ class PipelineWorker:
                 self.stop()
                 raise Cancelled("capture cancelled during reconstruction")
             if not self._process.is_alive():
-                self.stop()
-                raise PipelineCrashed(f"the pipeline process died with exit code {self._process.exitcode}")
-        ok, payload = self._connection.recv()
+                self._crashed()
+        try:
+            ok, payload = self._connection.recv()
+        except EOFError:  # the worker died and its end of the pipe closed
+            self._crashed()
         if not ok:
             raise payload
         return payload
+
+    def _crashed(self) -> NoReturn:
+        self._process.join(5)  # a worker seen dead through its pipe may not have been reaped yet
+        exit_code = self._process.exitcode  # read before stop() forgets the process
+        self.stop()
+        raise PipelineCrashed(f"the pipeline process died with exit code {exit_code}")
 
     def stop(self) -> None:
         with self._lock:
