@@ -163,10 +163,10 @@ def test_metrics_count_captures_by_outcome(service, finished_capture):
     assert "appliance_rig_state" in text
 
 
-def test_exposure_override_on_a_camera_without_one_fails_with_its_type(service):
-    record = wait_for_job(service, service.post("/v1/captures", json={"exposure_us": 5000}).headers["location"])
-    assert record["state"] == "failed"
-    assert record["error"]["type"] == "exposure_unsupported"
+def test_exposure_override_on_a_camera_without_one_is_refused_at_once(service):
+    response = service.post("/v1/captures", json={"exposure_us": 5000})
+    assert response.status_code == 400
+    assert response.json()["type"].endswith("/exposure_unsupported")
 
 
 def test_concurrent_capture_requests(service):

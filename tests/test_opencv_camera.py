@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from appliance.config import ImageSequenceCameraConfig, V4l2CameraConfig
-from appliance.errors import CameraFrameInvalid, CameraTimeout, CameraUnavailable
+from appliance.errors import CameraFrameInvalid, CameraTimeout, CameraUnavailable, ExposureUnsupported
 from appliance.hardware.image_sequence_camera import build_image_sequence_camera
 from appliance.hardware.interfaces import monotonic_s
 from appliance.hardware.opencv_camera import OpenCvCamera, exposure_start_from_stamp
@@ -133,6 +133,7 @@ def test_read_back_within_tolerance_is_accepted(device_node):
 def test_set_exposure_reports_what_the_device_uses_and_is_kept_for_a_reopen(device_node):
     first, second = FakeVideoCapture(reports={}), FakeVideoCapture()
     camera = v4l2_camera(device_node, FakeDevice(first, second))
+    assert camera.supports_exposure
     camera.open()
     first.reports[cv2.CAP_PROP_EXPOSURE] = 120
     assert camera.set_exposure_us(12_040) == 12_000
@@ -144,7 +145,8 @@ def test_set_exposure_reports_what_the_device_uses_and_is_kept_for_a_reopen(devi
 def test_image_sequence_has_no_exposure_control(tmp_path):
     camera = build_image_sequence_camera(ImageSequenceCameraConfig(
         backend="image_sequence", source=str(tmp_path / "f%03d.png"), width=WIDTH, height=HEIGHT))
-    with pytest.raises(NotImplementedError):
+    assert not camera.supports_exposure
+    with pytest.raises(ExposureUnsupported):
         camera.set_exposure_us(1000)
 
 

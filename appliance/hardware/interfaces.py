@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from appliance.errors import ExposureUnsupported
+
 
 @dataclasses.dataclass(frozen=True)
 class Frame:
@@ -115,9 +117,17 @@ class Camera(abc.ABC):
         if no such frame arrives within ``timeout_s`` seconds.
         """
 
+    @property
+    def supports_exposure(self) -> bool:
+        """Whether ``set_exposure_us`` can change the exposure time."""
+        return False
+
     def set_exposure_us(self, exposure_us: float) -> float:
-        """Set the exposure time; return the value the device actually uses."""
-        raise NotImplementedError(f"{self.name} has no exposure control")
+        """Set the exposure time; return the value the device actually uses.
+
+        Raises ``ExposureUnsupported`` unless ``supports_exposure``.
+        """
+        raise ExposureUnsupported(f"camera {self.name} has no exposure control")
 
     def info(self) -> dict[str, Any]:
         return {"backend": self.name, "shape": list(self.shape), "bit_depth": self.bit_depth}

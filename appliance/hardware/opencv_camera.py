@@ -186,8 +186,12 @@ class OpenCvCamera(Camera):
             leftover = False
             stale += 1
 
+    @property
+    def supports_exposure(self) -> bool:
+        return self._exposure_control is not None
+
     def set_exposure_us(self, exposure_us: float) -> float:
-        if self._exposure_control is None:
+        if not self.supports_exposure:
             return super().set_exposure_us(exposure_us)
         control = self._exposure_control(exposure_us)
         reader = self._ready_reader()

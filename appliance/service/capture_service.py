@@ -6,12 +6,14 @@ numpy solve on the event loop.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import platform
 import queue
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 from appliance import __version__
@@ -225,6 +227,8 @@ class CaptureService:
     # -- jobs -----------------------------------------------------------------
     def submit(self, request: CaptureRequest) -> Job:
         select_leds(request.leds, self.config.rig.leds)
+        if request.exposure_us is not None and not self.camera.supports_exposure:
+            raise ExposureUnsupported(f"camera {self.camera.name} has no exposure control")
         if self.rig_state == "fault":
             raise RigBusy(f"the rig has a fault: {self.fault['detail'] if self.fault else 'unknown'}")
         if self._stopping.is_set():
@@ -301,16 +305,31 @@ class CaptureService:
             job.cancel_event.set()
         return job.to_record()
 
-    def _set_exposure(self, exposure_us: float) -> float:
+    @contextlib.contextmanager
+    def _exposure(self, exposure_us: float | None) -> Iterator[float | None]:
+        """The camera at ``exposure_us`` (None: as configured) inside; the configured exposure after.
+
+        Yields the exposure the camera uses. If restoring fails after the capture failed,
+        that is logged: the capture's own error is the one to report.
+        """
+        if exposure_us is None:
+            yield None
+            return
+        used = self.camera.set_exposure_us(exposure_us)
         try:
-            return self.camera.set_exposure_us(exposure_us)
-        except NotImplementedError:
-            raise ExposureUnsupported(f"camera {self.camera.name} has no exposure control") from None
+            yield used
+        except BaseException:
+            try:
+                self._restore_exposure()
+            except Exception:
+                log.exception("could not restore the configured exposure of camera %s", self.camera.name)
+            raise
+        self._restore_exposure()
 
     def _restore_exposure(self) -> None:
         configured = getattr(self.config.camera, "exposure_us", None)
         if configured is not None:
-            self._set_exposure(configured)
+            self.camera.set_exposure_us(configured)
 
     def _execute(self, job: Job) -> None:
         if job.state == "cancelled":
@@ -321,17 +340,14 @@ class CaptureService:
         led_numbers = select_leds(job.request.leds, self.config.rig.leds)
         started = time.perf_counter()
         try:
-            if job.request.exposure_us is not None:
-                job.figures["exposure_us"] = self._set_exposure(job.request.exposure_us)
-            try:
+            with self._exposure(job.request.exposure_us) as exposure_us:
+                if exposure_us is not None:
+                    job.figures["exposure_us"] = exposure_us
                 captured = run_capture(
                     self.leds, self.camera, led_numbers=led_numbers,
                     led_positions_mm=self.config.rig.leds.positions_mm(), settings=self.config.capture,
                     cancel=job.cancel_event,
                 )
-            finally:
-                if job.request.exposure_us is not None:
-                    self._restore_exposure()
             job.timings_s["capture"] = captured.timings_s["total"]
             self.last_capture_timings_s = captured.timings_s
             self.rig_state = "processing"
