@@ -35,11 +35,26 @@ def _read_entries(path: Path) -> list[dict[str, Any]]:
     except (OSError, ValueError) as exc:
         raise ConfigError(f"cannot read API keys {path}: {exc}") from None
     entries = data.get("keys") if isinstance(data, dict) else None
-    if not isinstance(entries, list) or not all(
-        isinstance(e, dict) and e.get("role") in ROLES and isinstance(e.get("sha256"), str) for e in entries
-    ):
+    if not isinstance(entries, list):
         raise ConfigError(f"API keys {path}: expected {{'keys': [{{id, name, role, sha256}}, ...]}}")
+    for index, entry in enumerate(entries):
+        problem = _entry_problem(entry)
+        if problem is not None:
+            raise ConfigError(f"API keys {path}: entry {index} {problem}")
     return entries
+
+
+def _entry_problem(entry: Any) -> str | None:
+    """What makes a key-file entry unusable, or None; every reader of entries relies on these keys."""
+    if not isinstance(entry, dict):
+        return "must be an object {id, name, role, sha256}"
+    if not isinstance(entry.get("id"), str) or not entry["id"]:
+        return "needs a string 'id'"
+    if entry.get("role") not in ROLES:
+        return f"needs a 'role' of {' or '.join(ROLES)}"
+    if not isinstance(entry.get("sha256"), str):
+        return "needs a string 'sha256'"
+    return None
 
 
 class KeyFile:
