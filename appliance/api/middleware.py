@@ -8,7 +8,8 @@ import time
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from appliance.api.problems import problem
+from appliance.api.problems import problem_of
+from appliance.errors import PayloadTooLarge
 
 log = logging.getLogger("appliance.access")
 
@@ -30,7 +31,7 @@ class BodyLimit:
         length = headers.get(b"content-length", b"")
         if length.isdigit() and int(length) > limit:
             # Answer before reading the body: there is no point receiving what will be refused.
-            await problem(413, "payload_too_large", "Request body too large", too_large)(scope, receive, send)
+            await problem_of(PayloadTooLarge(too_large))(scope, receive, send)
             return
         received = 0
 
@@ -40,7 +41,8 @@ class BodyLimit:
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
                 if received > limit:
-                    raise HTTPException(413, too_large)  # FastAPI passes HTTPException through body parsing
+                    # Only an HTTPException passes through FastAPI's body parsing (others become a 400).
+                    raise HTTPException(PayloadTooLarge.status, too_large)
             return message
 
         await self.app(scope, limited_receive, send)

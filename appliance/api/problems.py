@@ -11,14 +11,15 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
-from appliance.errors import ApplianceError
+from appliance.errors import ApplianceError, PayloadTooLarge
 
 log = logging.getLogger(__name__)
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 PROBLEM_BASE = "https://fingerprint-appliance.invalid/problems/"
 # Problem types of the errors Starlette and FastAPI raise themselves.
-HTTP_PROBLEM_TYPES = {400: "bad_request", 404: "not_found", 405: "method_not_allowed", 413: "payload_too_large"}
+HTTP_PROBLEM_TYPES = {400: "bad_request", 404: "not_found", 405: "method_not_allowed",
+                      PayloadTooLarge.status: PayloadTooLarge.problem_type}
 
 
 def problem(
@@ -26,6 +27,12 @@ def problem(
 ) -> JSONResponse:
     body = {"type": PROBLEM_BASE + problem_type, "title": title, "status": status, "detail": detail, **extra}
     return JSONResponse(body, status_code=status, media_type=PROBLEM_MEDIA_TYPE, headers=headers)
+
+
+def problem_of(exc: ApplianceError) -> JSONResponse:
+    """The problem response for an appliance error, with its own status, type and title."""
+    headers = {"WWW-Authenticate": 'APIKey header="X-API-Key"'} if exc.status == 401 else None
+    return problem(exc.status, exc.problem_type, exc.title, exc.detail, headers=headers)
 
 
 def _describe_validation(errors: list[dict[str, Any]]) -> str:
@@ -52,8 +59,7 @@ def allowed_methods(request: Request) -> list[str]:
 def install_problem_handlers(app: FastAPI) -> None:
     @app.exception_handler(ApplianceError)
     async def appliance_error(request: Request, exc: ApplianceError) -> JSONResponse:
-        headers = {"WWW-Authenticate": 'APIKey header="X-API-Key"'} if exc.status == 401 else None
-        return problem(exc.status, exc.problem_type, exc.title, exc.detail, headers=headers)
+        return problem_of(exc)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
