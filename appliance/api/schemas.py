@@ -6,9 +6,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
+from appliance.service.jobs import JobState
 from appliance.storage.calibration import GAIN_MAP_NAME
-
-JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 
 class CaptureBody(BaseModel):

@@ -5,10 +5,10 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import threading
-from typing import Any
+from typing import Any, Literal
 
-STATES = ("queued", "running", "succeeded", "failed", "cancelled")
-FINAL_STATES = ("succeeded", "failed", "cancelled")
+JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+FINAL_STATES: tuple[JobState, ...] = ("succeeded", "failed", "cancelled")
 
 
 def utc_now() -> str:
@@ -26,7 +26,7 @@ class CaptureRequest:
 class Job:
     id: str
     request: CaptureRequest
-    state: str = "queued"
+    state: JobState = "queued"
     created: str = dataclasses.field(default_factory=utc_now)
     started: str | None = None
     finished: str | None = None
