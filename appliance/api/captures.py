@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Body, Query, Request, Response
+from fastapi import APIRouter, Body, Path, Query, Request, Response
 
 from appliance.api.auth import requires
 from appliance.api.schemas import CaptureBody, CaptureJob, CapturePage, problems
@@ -12,7 +12,7 @@ from appliance.service.jobs import CaptureRequest
 from appliance.storage.store import CAPTURE_ID
 
 router = APIRouter(tags=["captures"], responses=problems(401, 422, 500))
-CaptureIdDoc = "Capture id, e.g. 20260101T120000Z-0123abcd; anything else is 404."
+CaptureId = Annotated[str, Path(description="Capture id, e.g. 20260101T120000Z-0123abcd; anything else is 404.")]
 
 
 def job_body(record: dict, request: Request) -> dict:
@@ -57,13 +57,13 @@ def list_captures(
 
 @router.get("/v1/captures/{capture_id}", response_model=CaptureJob, dependencies=[requires("reader")],
             responses=problems(403, 404), summary="A capture job")
-def get_capture(capture_id: str, request: Request) -> dict:
+def get_capture(capture_id: CaptureId, request: Request) -> dict:
     return job_body(request.app.state.service.job(capture_id), request)
 
 
 @router.delete("/v1/captures/{capture_id}", status_code=204, response_class=Response,
                dependencies=[requires("operator")], responses=problems(403, 404, 409), summary="Delete a capture")
-def delete_capture(capture_id: str, request: Request) -> Response:
+def delete_capture(capture_id: CaptureId, request: Request) -> Response:
     """Removes every file of the capture; 409 while it is queued or running (cancel it first)."""
     request.app.state.service.delete(capture_id)
     return Response(status_code=204)
@@ -71,6 +71,6 @@ def delete_capture(capture_id: str, request: Request) -> Response:
 
 @router.post("/v1/captures/{capture_id}/cancel", response_model=CaptureJob, dependencies=[requires("operator")],
              responses=problems(403, 404, 409), summary="Cancel a queued or running capture")
-def cancel_capture(capture_id: str, request: Request) -> dict:
+def cancel_capture(capture_id: CaptureId, request: Request) -> dict:
     """A queued capture is cancelled at once, a running one before its next frame."""
     return job_body(request.app.state.service.cancel(capture_id), request)

@@ -17,6 +17,7 @@ from fastapi.responses import StreamingResponse
 from starlette.convertors import Convertor, register_url_convertor
 
 from appliance.api.auth import requires
+from appliance.api.captures import CaptureId
 from appliance.api.schemas import problems
 from appliance.errors import NotFound, RigBusy
 from appliance.service.capture_service import CaptureService
@@ -87,7 +88,7 @@ def _conditional(request: Request, etag: str, build) -> Response:
     responses={200: _binary("application/zip"), **NOT_MODIFIED},
     summary="The whole capture folder (frames, results, record) as a zip",
 )
-def get_zip(capture_id: str, request: Request) -> Response:
+def get_zip(capture_id: CaptureId, request: Request) -> Response:
     service = _stored_capture(request, capture_id)
     etag = f'"{capture_id}.zip"'
     if _matches(request, etag):
@@ -124,7 +125,7 @@ def _chunks(spool: IO[bytes]) -> Iterator[bytes]:
     summary="A raw frame at the camera's bit depth: LED n's frame, or the ambient frame for n = 0",
 )
 def get_frame(
-    capture_id: str,
+    capture_id: CaptureId,
     request: Request,
     n: Annotated[int, Path(ge=0, le=64, description="LED number (from 1); 0 is the ambient frame.")],
     format: Annotated[Literal["png", "npy", "tiff"], Query(description="File format")] = "png",
@@ -156,7 +157,7 @@ def get_frame(
     summary="A result: npy and tiff are float32, png the 8/16-bit preview, ply depth as a point cloud",
 )
 def get_artifact(
-    capture_id: str,
+    capture_id: CaptureId,
     artifact: ArtifactName,
     request: Request,
     format: Annotated[Format, Query(description="File format; ply only for depth")] = "npy",
