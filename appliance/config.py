@@ -18,6 +18,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
+from firmware_protocol.constants import HEARTBEAT_PERIOD_MS, HOST_ACK_TIMEOUT_MS, HOST_RETRIES, WATCHDOG_TIMEOUT_MS
+
 from appliance.errors import ConfigError
 
 SYSTEM_CONFIG = Path("/etc/appliance/config.yaml")
@@ -150,10 +152,14 @@ class SimulatedCameraConfig(Section):
 class LedLinkTimingConfig(Section):
     """Timing of the protocol link shared by the serial and HID controllers."""
 
-    ack_timeout_ms: float = Field(100.0, gt=0, le=10_000, description="Wait for each acknowledgement before re-sending, ms.")
-    retries: int = Field(3, ge=0, le=20, description="Re-sends of an unacknowledged command (same seq) before a timeout.")
-    heartbeat_ms: float = Field(200.0, gt=0, le=900, description=(
-        "Longest silence before a heartbeat, ms; must stay below the firmware's 1000 ms LED-off deadline."))
+    ack_timeout_ms: float = Field(
+        float(HOST_ACK_TIMEOUT_MS), gt=0, le=10_000, description="Wait for each acknowledgement before re-sending, ms.")
+    retries: int = Field(
+        HOST_RETRIES, ge=0, le=20, description="Re-sends of an unacknowledged command (same seq) before a timeout.")
+    # Room for one re-send of a lost heartbeat, at the default ack timeout, before the LEDs go off.
+    heartbeat_ms: float = Field(float(HEARTBEAT_PERIOD_MS), gt=0, le=WATCHDOG_TIMEOUT_MS - HOST_ACK_TIMEOUT_MS,
+                                description=("Longest silence before a heartbeat, ms; must stay below the firmware's "
+                                             f"{WATCHDOG_TIMEOUT_MS} ms LED-off deadline."))
     reconnect_initial_ms: float = Field(100.0, gt=0, description="First wait before reconnecting after a loss, ms.")
     reconnect_max_ms: float = Field(2000.0, gt=0, description="Longest wait between reconnection attempts, ms.")
 

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import pytest
+from firmware_protocol import constants
 
-from appliance.config import AppConfig, HidLedsConfig, SerialLedsConfig, load_config
+from appliance.config import AppConfig, HidLedsConfig, LedLinkTimingConfig, SerialLedsConfig, load_config
 from appliance.errors import ConfigError
-from appliance.hardware.protocol_leds import HidTransport, ProtocolLedController, SerialTransport
+from appliance.hardware.protocol_leds import HidTransport, LinkSettings, ProtocolLedController, SerialTransport
 from appliance.hardware.registry import LED_BACKENDS, RigContext
 
 
@@ -47,3 +48,11 @@ def test_hid_backend_takes_hex_ids_from_yaml(tmp_path) -> None:
 def test_bad_led_settings_are_named(tmp_path, text: str, problem: str) -> None:
     with pytest.raises(ConfigError, match=problem):
         _load(tmp_path, text)
+
+
+def test_link_defaults_are_the_protocols() -> None:
+    timing, link = LedLinkTimingConfig(), LinkSettings()
+    assert (timing.ack_timeout_ms, timing.retries, timing.heartbeat_ms) == (
+        constants.HOST_ACK_TIMEOUT_MS, constants.HOST_RETRIES, constants.HEARTBEAT_PERIOD_MS)
+    assert (link.ack_timeout_s * 1000, link.retries, link.heartbeat_s * 1000) == (
+        constants.HOST_ACK_TIMEOUT_MS, constants.HOST_RETRIES, constants.HEARTBEAT_PERIOD_MS)

@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 
 from firmware_protocol import PROTOCOL_MINOR, Command, ErrorCode
+from firmware_protocol.constants import WATCHDOG_TIMEOUT_MS
 
 from appliance.config import AppConfig
 from appliance.errors import BadInput
@@ -79,7 +80,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--serial-number", default="EMU-0001", help="serial number reported in INFO")
     parser.add_argument("--protocol-major", type=int, default=None,
                         help="protocol major to claim (another major tests the host's refusal)")
-    parser.add_argument("--watchdog-ms", type=float, default=1000.0, help="LED-off deadline, ms")
+    parser.add_argument("--watchdog-ms", type=float, default=float(WATCHDOG_TIMEOUT_MS), help="LED-off deadline, ms")
     parser.add_argument("--link", help="also keep a symbolic link here to the pseudo-terminal, like "
                                        "/dev/serial/by-id, across emulated replugs")
     parser.add_argument("--fault", action="append", default=[], metavar="KIND[=VALUE]", help="inject a fault")

@@ -30,6 +30,7 @@ from firmware_protocol import (
     decode_reply,
     encode_message,
 )
+from firmware_protocol.constants import HEARTBEAT_PERIOD_MS, HOST_ACK_TIMEOUT_MS, HOST_RETRIES
 from firmware_protocol.framing import DROP_REASONS
 from firmware_protocol.messages import Request
 
@@ -49,9 +50,9 @@ log = logging.getLogger(__name__)
 class LinkSettings:
     """Timing of the link, seconds (PROTOCOL.md section 6 gives the defaults' reasons)."""
 
-    ack_timeout_s: float = 0.1
-    retries: int = 3
-    heartbeat_s: float = 0.2
+    ack_timeout_s: float = HOST_ACK_TIMEOUT_MS / 1000
+    retries: int = HOST_RETRIES
+    heartbeat_s: float = HEARTBEAT_PERIOD_MS / 1000
     reconnect_initial_s: float = 0.1
     reconnect_max_s: float = 2.0
 
