@@ -53,7 +53,7 @@ def test_frames_timings_and_leds_off(small_config):
         )
     assert captured.frames.shape == (7, 240, 320) and captured.frames.dtype == np.uint16
     assert captured.ambient.shape == (240, 320)
-    assert [r.led for r in captured.led_records] == [1, 2, 3, 4, 5, 6, 7]
+    assert [r.led for r in captured.records] == [None, 1, 2, 3, 4, 5, 6, 7, None]  # ambient first and last
     # Each frame's exposure began after its LED was acknowledged plus the settle time.
     for record in captured.records:
         assert record.exposure_start_s >= record.ack_s + small_config.capture.settle_ms / 1000

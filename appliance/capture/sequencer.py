@@ -61,10 +61,6 @@ class CapturedFrames:
     acceptance: dict[str, Any] = dataclasses.field(default_factory=dict)
     ground_truth: dict[str, np.ndarray] | None = None
 
-    @property
-    def led_records(self) -> list[FrameRecord]:
-        return [record for record in self.records if record.led is not None]
-
     def frame_timestamps(self) -> dict[str, Any]:
         """Every frame's timing for the capture record, in ms from the first acknowledgement."""
         origin_s = self.records[0].ack_s

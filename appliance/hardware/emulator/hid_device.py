@@ -135,13 +135,6 @@ class FakeHidHandle:
                 return
         raise OSError("open failed")
 
-    def open_path(self, path: bytes) -> None:
-        for device in self._api.devices:
-            if device.plugged and device.path == path:
-                self._attach(device)
-                return
-        raise OSError("open failed")
-
     def set_nonblocking(self, v: int | bool) -> int:
         self._nonblocking = bool(v)
         return 0
@@ -153,15 +146,6 @@ class FakeHidHandle:
         # hidapi: timeout 0 means "block" unless non-blocking mode is set.
         timeout = 0 if self._nonblocking else (timeout_ms or None)
         return self._require_open()._read(max_length, timeout)
-
-    def get_serial_number_string(self) -> str:
-        return self._require_open().serial_number
-
-    def get_manufacturer_string(self) -> str:
-        return "Emulated"
-
-    def get_product_string(self) -> str:
-        return "LED ring controller"
 
     def close(self) -> None:
         if self._device is not None:
