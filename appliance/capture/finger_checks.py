@@ -13,11 +13,11 @@ import dataclasses
 import cv2
 import numpy as np
 
+from appliance.capture.robust_noise import robust_sigma
 from appliance.config import CaptureChecksConfig
 from appliance.errors import FingerNotDetected, FingerOffCentre, FingerSaturated, FingerTooDark, FingerTooSmall
+from appliance.pipeline.mask import largest_component
 
-# Median absolute deviation to standard deviation for Gaussian noise.
-MAD_TO_SIGMA = 1.4826
 # A finger returns at least this many noise sigmas more light than the background.
 FINGER_NOISE_MARGIN_SIGMAS = 10.0
 
@@ -65,14 +65,6 @@ def otsu_threshold(values: np.ndarray, bins: int = 256) -> float:
     return float(edges[int(np.argmax(between)) + 1])
 
 
-def _largest_component(mask: np.ndarray) -> np.ndarray:
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    if count <= 1:
-        return mask
-    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    return labels == largest
-
-
 def find_finger(
     ambient: np.ndarray, frames: np.ndarray, *, bit_depth: int, checks: CaptureChecksConfig
 ) -> FingerRegion:
@@ -87,7 +79,7 @@ def find_finger(
     finger_level = float(np.median(signal[bright]))
     background = signal[~bright]
     background_level = max(float(np.median(background)), 0.0)
-    noise_sigma = MAD_TO_SIGMA * float(np.median(np.abs(background - np.median(background))))
+    noise_sigma = robust_sigma(background)
     # The margin keeps a black background (level ~0) from making a noise blob a finger.
     if (
         finger_level < checks.finger_min_contrast * background_level
@@ -97,7 +89,7 @@ def find_finger(
             f"no finger: the brightest part returns {finger_level / full_scale:.1%} of full scale, "
             f"the rest {background_level / full_scale:.1%}"
         )
-    mask = _largest_component(bright)
+    mask = largest_component(bright)
     rows, cols = np.nonzero(mask)
     return FingerRegion(
         mask=mask,

@@ -15,13 +15,12 @@ import dataclasses
 import cv2
 import numpy as np
 
+from appliance.capture.robust_noise import robust_sigma
 from appliance.config import CaptureChecksConfig
 from appliance.errors import FingerMoved, RoomLightChanged
 
 # Smoothing before differencing: averages noise down without hiding a finger's edge.
 BLUR_KERNEL_PX = 5
-# Median absolute deviation to standard deviation for Gaussian noise.
-MAD_TO_SIGMA = 1.4826
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,7 +42,7 @@ def measure_scene_change(
         after *= mean_before / mean_after  # a uniform change of room light is not motion
     kernel = (BLUR_KERNEL_PX, BLUR_KERNEL_PX)
     difference = cv2.blur(after, kernel) - cv2.blur(before, kernel)
-    sigma = MAD_TO_SIGMA * float(np.median(np.abs(difference - np.median(difference))))
+    sigma = robust_sigma(difference)
     # Quantisation leaves a floor of noise even where the MAD of integer data is 0.
     sigma = max(sigma, 0.5 / BLUR_KERNEL_PX)
     changed = float((np.abs(difference) > noise_sigmas * sigma).mean())
