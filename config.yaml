@@ -54,22 +54,6 @@ leds:
   #   serial: LR-0042         # only needed with several controllers
   #   report_id: 0            # 0: unnumbered reports
   #   report_size: 64         # data bytes per report
-  # A real controller (protocol: firmware_protocol/PROTOCOL.md), over USB serial:
-  #   backend: serial
-  #   port: /dev/serial/by-id/usb-...-if00   # stable across replugs, unlike /dev/ttyACM0
-  #   baud: 115200
-  #   ack_timeout_ms: 100     # wait per attempt before re-sending (same seq)
-  #   retries: 3
-  #   heartbeat_ms: 200       # below the firmware's 1000 ms LED-off deadline
-  #   reconnect_initial_ms: 100
-  #   reconnect_max_ms: 2000
-  # or over USB HID (same timing keys):
-  #   backend: hid
-  #   vid: 0x1209
-  #   pid: 0x4c44
-  #   serial: LR-0042         # only needed with several controllers
-  #   report_id: 0            # 0: unnumbered reports
-  #   report_size: 64         # data bytes per report
 
 camera:
   backend: simulated
@@ -111,6 +95,8 @@ simulator:
   ridge_amplitude_mm: 0.02
   albedo: 0.55
   albedo_variation: 0.2
+  background_albedo: 0.15  # the plane behind the finger
+  background_depth_mm: -25.0  # height of that plane (below the reference plane z = 0)
   reflectance: lambertian+specular   # lambertian, lambertian+specular, hk, hk+specular
   hk_parameter_set: A      # HK skin parameters (reflectance hk): A or B
   hk_sigma_q: 50.0         # HK single-scattering strength, albedo units per mm
@@ -128,6 +114,19 @@ capture:
   grab_timeout_s: 2.0
   led_level: 1.0
   lit_min_gain: 1.5
+  checks:                  # a capture failing one of these is rejected with its own reason
+    finger_min_contrast: 2.0            # finger's LED light over the background's, at least
+    finger_min_area_fraction: 0.08      # smallest finger area, fraction of the image
+    finger_max_offset_fraction: 0.5     # largest centroid offset from the centre, fraction of half-size
+    saturation_level_fraction: 0.98     # at or above this fraction of full scale a pixel is saturated
+    finger_max_saturated_fraction: 0.05 # largest saturated fraction of the finger in any LED frame
+    finger_min_signal_fraction: 0.05    # smallest median LED light on the finger, fraction of full scale
+    led_direction_tolerance_deg: 25.0   # frame's brightness shift vs its LED's azimuth; below half the LED spacing
+    led_min_shift_px: 0.5               # smaller shifts say nothing about the LED's side
+    room_light_max_change: 0.2          # relative change of the ambient level, before to after the LED frames
+    room_light_floor_fraction: 0.003    # ambient changes below this fraction of full scale are ignored
+    motion_max_fraction: 0.005          # largest fraction of the image differing between the ambient frames
+    motion_noise_sigmas: 6.0            # a pixel differs if by this many noise sigmas
 
 pipeline:
   shadow_fraction: 0.06

@@ -1,12 +1,19 @@
 import subprocess
 import sys
+from importlib import resources
 
 import pytest
+import yaml
 
 from tests.conftest import subprocess_env
 
 from appliance.config import AppConfig, load_config
 from appliance.errors import ConfigError
+
+
+def test_the_packaged_config_yaml_documents_every_key_at_its_default():
+    documented = yaml.safe_load(resources.files("appliance").joinpath("config.yaml").read_text(encoding="utf-8"))
+    assert documented == AppConfig().model_dump(mode="json")
 
 
 def test_packaged_default_selects_simulated_rig_on_loopback(tmp_path, monkeypatch):
