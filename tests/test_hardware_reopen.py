@@ -1,18 +1,18 @@
-"""Retried opens of the rig leave no heartbeat threads behind."""
+"""The serial controller in the service: retried opens leave no heartbeat threads behind,
+and the status reports the controller once."""
 
 from __future__ import annotations
 
 import threading
 
 import pytest
-from led_helpers import FAST_LINK
+from led_helpers import FAST_LINK, serial_rig_config
 
 from appliance.config import AppConfig
 from appliance.errors import CameraUnavailable
 from appliance.hardware.emulator import FirmwareIdentity, PtyFirmwareEmulator
 from appliance.hardware.interfaces import Camera
 from appliance.hardware.protocol_leds import ProtocolLedController, SerialTransport
-from tests.conftest import SMALL_RIG, deep_merge, private_state
 from tests.inprocess_server import build_service
 
 
@@ -43,6 +43,11 @@ def emulator():
         yield emulator
 
 
+@pytest.fixture
+def serial_config(emulator, tmp_path) -> AppConfig:
+    return serial_rig_config(emulator.port, tmp_path)
+
+
 def test_opening_an_open_link_keeps_one_keeper_thread(emulator):
     controller = ProtocolLedController(SerialTransport(emulator.port), FAST_LINK)
     before = keeper_threads()
@@ -56,13 +61,19 @@ def test_opening_an_open_link_keeps_one_keeper_thread(emulator):
     assert keeper_threads() == before
 
 
-def test_a_failing_camera_open_closes_the_leds_before_the_retry(emulator, tmp_path):
-    config = AppConfig(**deep_merge(deep_merge(SMALL_RIG, private_state(tmp_path)),
-                                    {"leds": {"backend": "serial", "port": emulator.port}}))
-    service = build_service(config, camera=AbsentCamera())
+def test_a_failing_camera_open_closes_the_leds_before_the_retry(serial_config):
+    service = build_service(serial_config, camera=AbsentCamera())
     before = keeper_threads()
     for _ in range(3):
         assert not service._open_hardware()
         assert service.fault["type"] == "camera_unavailable"
         assert service.leds.status()["link"] == "closed"
     assert keeper_threads() == before
+
+
+def test_the_status_reports_the_controllers_identity_and_link_once(serial_config):
+    service = build_service(serial_config)
+    with service.leds:
+        controller = service.status()["controller"]
+    assert controller["serial_number"] == "EMU-0001" and controller["link"] == "up"
+    assert "info" not in controller  # identity is merged in, not repeated inside

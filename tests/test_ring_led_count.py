@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 from firmware_protocol import Command
+from led_helpers import serial_rig_config
 
 from appliance import cli
 from appliance.api.app import create_app
@@ -14,7 +15,6 @@ from appliance.hardware.emulator import FirmwareIdentity, PtyFirmwareEmulator
 from appliance.service.jobs import CaptureRequest, Job
 from appliance.service.keys import KeyRing
 from appliance.storage.store import new_capture_id
-from tests.conftest import SMALL_RIG, deep_merge, private_state
 from tests.inprocess_server import build_service
 
 RING_LEDS, CONTROLLER_CHANNELS = 7, 8
@@ -28,8 +28,7 @@ def emulator():
 
 @pytest.fixture
 def serial_config(emulator, tmp_path) -> AppConfig:
-    return AppConfig(**deep_merge(deep_merge(SMALL_RIG, private_state(tmp_path)),
-                                  {"leds": {"backend": "serial", "port": emulator.port}}))
+    return serial_rig_config(emulator.port, tmp_path)
 
 
 def test_default_capture_lights_only_the_rings_leds(serial_config, emulator):

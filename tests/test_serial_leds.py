@@ -42,8 +42,7 @@ def test_handshake_identifies_the_controller(controller, emulator) -> None:
     info = controller.info()
     assert info["serial_number"] == "EMU-0001" and info["led_count"] == 5 and info["protocol"] == "1.0"
     assert controller.led_count == 5
-    status = controller.status()
-    assert status["link"] == "up" and status["info"]["firmware"] == "1.0.0"
+    assert info["firmware"] == "1.0.0" and controller.status()["link"] == "up"
 
 
 def test_set_led_is_acknowledged_and_numbered_from_one(controller, emulator) -> None:

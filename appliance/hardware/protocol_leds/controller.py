@@ -95,7 +95,6 @@ class ProtocolLedController(LedController):
 
     def status(self) -> dict[str, Any]:
         status = self.link.snapshot()
-        status["info"] = self.info()
         if self.last_status is not None:
             status["controller"] = _describe_status(self.last_status)
         return status
