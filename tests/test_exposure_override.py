@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import pytest
 
+from appliance.api.app import create_app
+from appliance.api.auth import Authenticator
 from appliance.errors import CameraTimeout, ExposureUnsupported, FingerNotDetected
 from appliance.hardware.simulated import SimulatedCamera
 from appliance.service import capture_service
 from appliance.service.jobs import CaptureRequest, Job
+from appliance.service.keys import KeyRing
 from appliance.storage.store import new_capture_id
 from tests.inprocess_server import build_service
 
@@ -33,6 +36,9 @@ def test_an_override_on_a_camera_without_exposure_control_is_bad_input(small_con
     assert not service.camera.supports_exposure
     with pytest.raises(ExposureUnsupported, match="has no exposure control"):
         service.submit(CaptureRequest(exposure_us=5000))
+    app = create_app(service, Authenticator(KeyRing(small_config.api.keys_file), require_keys=False))
+    exposure = app.openapi()["components"]["schemas"]["CaptureBody"]["properties"]["exposure_us"]
+    assert exposure["anyOf"] == [{"type": "null"}]  # the schema documents what is accepted
 
 
 def test_a_failed_restore_does_not_hide_why_the_capture_failed(small_config, monkeypatch):

@@ -14,16 +14,21 @@ from appliance.api.strict_query import refuse_unknown_query_parameters
 from appliance.service.capture_service import CaptureService
 
 
-def document_led_count(app: FastAPI, led_count: int) -> None:
-    """Put the ring's LED count into the schema, so that it documents what is accepted."""
+def document_rig(app: FastAPI, *, led_count: int, supports_exposure: bool) -> None:
+    """Put this rig's limits into the schema, so that it documents what is accepted: LEDs up
+    to the ring's count, and an exposure override only where the camera has exposure control."""
     generate = app.openapi
 
     def openapi() -> dict:
         if app.openapi_schema is None:
-            schema = generate()
-            leds = schema["components"]["schemas"]["CaptureBody"]["properties"]["leds"]["anyOf"][0]
+            body = generate()["components"]["schemas"]["CaptureBody"]["properties"]
+            leds = body["leds"]["anyOf"][0]
             leds["items"]["maximum"] = led_count
             leds["maxItems"] = led_count
+            if not supports_exposure:
+                exposure = body["exposure_us"]
+                exposure["anyOf"] = [{"type": "null"}]
+                exposure["description"] += " This rig's camera has no exposure control: null only."
         return app.openapi_schema
 
     app.openapi = openapi
@@ -49,7 +54,7 @@ def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI
     install_problem_handlers(app)
     for module in (service_routes, captures, downloads, calibration_routes, docs_routes):
         app.include_router(module.router)
-    document_led_count(app, service.config.rig.leds.count)
+    document_rig(app, led_count=service.config.rig.leds.count, supports_exposure=service.camera.supports_exposure)
     app.add_middleware(BodyLimit, max_bytes=service.config.api.max_body_bytes)
     app.add_middleware(RequestLog)  # added last, so it is outermost and logs even refused bodies
     return app
