@@ -6,18 +6,21 @@ numpy solve on the event loop.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import platform
 import queue
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 from appliance import __version__
+from appliance.capture.led_selection import select_leds
 from appliance.capture.sequencer import run_capture
 from appliance.config import AppConfig
-from appliance.errors import ApplianceError, BadInput, Cancelled, ExposureUnsupported, NotFound, QueueFull, RigBusy
+from appliance.errors import ApplianceError, Cancelled, ExposureUnsupported, NotFound, QueueFull, RigBusy
 from appliance.hardware.interfaces import Camera, LedController
 from appliance.processing import capture_data, installed_calibration, reconstruction_settings, write_result_folder
 from appliance.service.jobs import FINAL_STATES, CaptureRequest, Job, utc_now
@@ -154,8 +157,7 @@ class CaptureService:
 
     def _open_hardware(self) -> bool:
         try:
-            self.leds.open()
-            self.camera.open()
+            self._open_devices()
         except ApplianceError as exc:
             self.rig_state = "fault"
             self.fault = {"type": exc.problem_type, "detail": exc.detail}
@@ -168,13 +170,26 @@ class CaptureService:
         self.rig_state, self.fault = "idle", None
         return True
 
+    def _open_devices(self) -> None:
+        """Open the LEDs, then the camera; a failed camera leaves the LEDs closed, ready for a retry."""
+        self.leds.open()
+        try:
+            self.camera.open()
+        except BaseException:
+            self._close_device(self.leds)
+            raise
+
     def _close_hardware(self) -> None:
         """LEDs off and released (``close`` switches them off), camera released."""
         for device in (self.leds, self.camera):
-            try:
-                device.close()
-            except Exception:
-                log.exception("closing %s failed", device.name)
+            self._close_device(device)
+
+    @staticmethod
+    def _close_device(device: LedController | Camera) -> None:
+        try:
+            device.close()
+        except Exception:
+            log.exception("closing %s failed", device.name)
 
     def _retention_due(self) -> None:
         now = time.monotonic()
@@ -211,15 +226,9 @@ class CaptureService:
 
     # -- jobs -----------------------------------------------------------------
     def submit(self, request: CaptureRequest) -> Job:
-        count = self.leds.led_count
-        if request.leds is not None:
-            wrong = [n for n in request.leds if not 1 <= n <= count]
-            if wrong:
-                raise BadInput(f"LED {wrong[0]} does not exist; the ring has LEDs 1 to {count}")
-            if len(set(request.leds)) < 3:
-                raise BadInput("a capture needs at least 3 distinct LEDs")
-            if len(set(request.leds)) != len(request.leds):
-                raise BadInput("each LED may appear once in a capture")
+        select_leds(request.leds, self.config.rig.leds)
+        if request.exposure_us is not None and not self.camera.supports_exposure:
+            raise ExposureUnsupported(f"camera {self.camera.name} has no exposure control")
         if self.rig_state == "fault":
             raise RigBusy(f"the rig has a fault: {self.fault['detail'] if self.fault else 'unknown'}")
         if self._stopping.is_set():
@@ -296,16 +305,31 @@ class CaptureService:
             job.cancel_event.set()
         return job.to_record()
 
-    def _set_exposure(self, exposure_us: float) -> float:
+    @contextlib.contextmanager
+    def _exposure(self, exposure_us: float | None) -> Iterator[float | None]:
+        """The camera at ``exposure_us`` (None: as configured) inside; the configured exposure after.
+
+        Yields the exposure the camera uses. If restoring fails after the capture failed,
+        that is logged: the capture's own error is the one to report.
+        """
+        if exposure_us is None:
+            yield None
+            return
+        used = self.camera.set_exposure_us(exposure_us)
         try:
-            return self.camera.set_exposure_us(exposure_us)
-        except NotImplementedError:
-            raise ExposureUnsupported(f"camera {self.camera.name} has no exposure control") from None
+            yield used
+        except BaseException:
+            try:
+                self._restore_exposure()
+            except Exception:
+                log.exception("could not restore the configured exposure of camera %s", self.camera.name)
+            raise
+        self._restore_exposure()
 
     def _restore_exposure(self) -> None:
         configured = getattr(self.config.camera, "exposure_us", None)
         if configured is not None:
-            self._set_exposure(configured)
+            self.camera.set_exposure_us(configured)
 
     def _execute(self, job: Job) -> None:
         if job.state == "cancelled":
@@ -313,20 +337,17 @@ class CaptureService:
         self.current = job
         job.state, job.started = "running", utc_now()
         self.rig_state = "capturing"
-        led_numbers = job.request.leds or list(range(1, self.leds.led_count + 1))
+        led_numbers = select_leds(job.request.leds, self.config.rig.leds)
         started = time.perf_counter()
         try:
-            if job.request.exposure_us is not None:
-                job.figures["exposure_us"] = self._set_exposure(job.request.exposure_us)
-            try:
+            with self._exposure(job.request.exposure_us) as exposure_us:
+                if exposure_us is not None:
+                    job.figures["exposure_us"] = exposure_us
                 captured = run_capture(
                     self.leds, self.camera, led_numbers=led_numbers,
                     led_positions_mm=self.config.rig.leds.positions_mm(), settings=self.config.capture,
                     cancel=job.cancel_event,
                 )
-            finally:
-                if job.request.exposure_us is not None:
-                    self._restore_exposure()
             job.timings_s["capture"] = captured.timings_s["total"]
             self.last_capture_timings_s = captured.timings_s
             self.rig_state = "processing"

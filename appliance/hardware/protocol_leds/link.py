@@ -30,6 +30,7 @@ from firmware_protocol import (
     decode_reply,
     encode_message,
 )
+from firmware_protocol.constants import HEARTBEAT_PERIOD_MS, HOST_ACK_TIMEOUT_MS, HOST_RETRIES
 from firmware_protocol.framing import DROP_REASONS
 from firmware_protocol.messages import Request
 
@@ -49,9 +50,9 @@ log = logging.getLogger(__name__)
 class LinkSettings:
     """Timing of the link, seconds (PROTOCOL.md section 6 gives the defaults' reasons)."""
 
-    ack_timeout_s: float = 0.1
-    retries: int = 3
-    heartbeat_s: float = 0.2
+    ack_timeout_s: float = HOST_ACK_TIMEOUT_MS / 1000
+    retries: int = HOST_RETRIES
+    heartbeat_s: float = HEARTBEAT_PERIOD_MS / 1000
     reconnect_initial_s: float = 0.1
     reconnect_max_s: float = 2.0
 
@@ -102,7 +103,12 @@ class ControllerLink:
     # Public API --------------------------------------------------------------------------
 
     def open(self) -> Info:
-        """Connect, handshake and start heartbeats; raises ``ControllerUnavailable``."""
+        """Connect, handshake and start heartbeats; raises ``ControllerUnavailable``.
+
+        Opening a link that is open already reconnects it with one keeper thread: the
+        previous keeper is stopped first, or every retried open would leave one behind.
+        """
+        self._stop_keeper()
         with self._lock:
             self._stop.clear()
             try:
@@ -119,13 +125,16 @@ class ControllerLink:
 
     def close(self) -> None:
         """Stop heartbeats and release the transport."""
+        self._stop_keeper()
+        with self._lock:
+            self.transport.close()
+            self.state = LinkState.CLOSED
+
+    def _stop_keeper(self) -> None:
         self._stop.set()
         if self._keeper is not None:
             self._keeper.join()
             self._keeper = None
-        with self._lock:
-            self.transport.close()
-            self.state = LinkState.CLOSED
 
     def request(self, message: Request, *, fallback: Request | None = None) -> tuple[Ack, float]:
         """Send ``message`` and return its ACK with the instant it arrived.
