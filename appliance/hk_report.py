@@ -14,6 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from appliance.processing import calibrated_inputs
 from appliance.pipeline.hk import Fresnel, SkinParameters
 from appliance.pipeline.hk_comparison import FrameComparison, compare_models_on_frames, model_names
 from appliance.pipeline.reconstruct import ReconstructionSettings
@@ -40,16 +41,17 @@ def compare_capture(
     blur_px: float = 0.0,
 ) -> FrameComparison:
     """:func:`~appliance.pipeline.hk_comparison.compare_models_on_frames` on a capture,
-    its frames (and ambient) blurred first by ``blur_px`` (sigma, pixels; 0: none), with
-    the capture's ground truth when it has one."""
-    frames, ambient = data.frames, data.ambient
+    corrected by its calibration as the pipeline would be, its frames (and ambient) then
+    blurred by ``blur_px`` (sigma, pixels; 0: none), with the capture's ground truth when
+    it has one."""
+    frames, ambient, gains = calibrated_inputs(data)
     if blur_px > 0:
         frames = np.stack([blurred(frame, blur_px) for frame in frames])
         ambient = None if ambient is None else blurred(ambient, blur_px)
     return compare_models_on_frames(
         frames, data.lights, bit_depth=data.bit_depth, parameter_sets=parameter_sets, fresnel=fresnel,
         ambient=ambient, pixel_pitch_mm=data.pixel_pitch_mm, mask=data.mask, settings=settings,
-        sigma_q_thresholds=sigma_q_thresholds, truth=data.truth,
+        sigma_q_thresholds=sigma_q_thresholds, truth=data.truth, gains=gains,
     )
 
 

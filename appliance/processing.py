@@ -89,18 +89,24 @@ def reconstruction_settings(pipeline: PipelineConfig) -> ReconstructionSettings:
     )
 
 
-def run_pipeline(data: CaptureData, settings: ReconstructionSettings) -> Reconstruction:
-    """Reconstruct a capture, flat-fielded and undistorted by its calibration if it has one.
+def calibrated_inputs(data: CaptureData) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Frames, ambient and gain maps of a capture as the pipeline takes them.
 
-    Gain maps were measured on the sensor's grid, so they are undistorted with the frames;
-    the pipeline divides by them after judging saturation on the raw values.
+    With a calibration the frames are undistorted, and so are the gain maps, since both
+    live on the sensor's grid; the pipeline divides by the gains after judging saturation
+    on the raw values. Without one, the frames as stored and no gains.
     """
-    frames, ambient, gains = data.frames, data.ambient, None
-    if data.calibration is not None:
-        gains = undistort_frames(gain_stack(data.calibration, data.led_numbers, frames.shape[1:]), data.calibration)
-        frames = undistort_frames(frames, data.calibration)
-        if ambient is not None:
-            ambient = undistort_frames(ambient[None], data.calibration)[0]
+    if data.calibration is None:
+        return data.frames, data.ambient, None
+    gains = undistort_frames(gain_stack(data.calibration, data.led_numbers, data.frames.shape[1:]), data.calibration)
+    frames = undistort_frames(data.frames, data.calibration)
+    ambient = None if data.ambient is None else undistort_frames(data.ambient[None], data.calibration)[0]
+    return frames, ambient, gains
+
+
+def run_pipeline(data: CaptureData, settings: ReconstructionSettings) -> Reconstruction:
+    """Reconstruct a capture, flat-fielded and undistorted by its calibration if it has one."""
+    frames, ambient, gains = calibrated_inputs(data)
     result = reconstruct(
         frames,
         data.lights,

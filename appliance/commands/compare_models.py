@@ -16,14 +16,13 @@ import json
 from pathlib import Path
 
 from appliance import __version__
-from appliance.commands.options import parse_led_list
+from appliance.commands.options import parse_led_list, read_capture_argument
 from appliance.errors import BadInput
 from appliance.hk_report import compare_capture, write_report
 from appliance.pipeline.hk import PARAMETER_SETS
 from appliance.pipeline.hk_comparison import HK_MIN_LIGHTS
 from appliance.processing import reconstruction_settings
 from appliance.storage.atomic import atomic_folder
-from appliance.storage.capture_folder import read_input_folder
 
 
 def parse_thresholds(text: str) -> list[float]:
@@ -54,14 +53,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace, config_loader) -> int:
     if not args.blur >= 0:
         raise BadInput(f"--blur must be 0 or more pixels, got {args.blur}")
-    if args.pitch_mm is not None and not args.pitch_mm > 0:
-        raise BadInput(f"--pitch-mm must be positive, got {args.pitch_mm}")
-    if args.out.exists():
-        raise BadInput(f"{args.out} exists already; choose a new folder")
+    data = read_capture_argument(args)
     config = config_loader()
-    data = read_input_folder(args.folder, pixel_pitch_mm=args.pitch_mm)
-    if args.leds:
-        data = data.select_leds(args.leds)
     if len(data.led_numbers) < HK_MIN_LIGHTS:
         raise BadInput(f"the HK model has 4 unknowns per pixel and needs at least 4 LEDs, got {data.led_numbers}")
     labels = [args.parameter_set] if args.parameter_set else sorted(PARAMETER_SETS)

@@ -6,11 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
-from appliance.commands.options import parse_led_list
-from appliance.errors import BadInput
+from appliance.commands.options import parse_led_list, read_capture_argument
 from appliance.processing import reconstruction_settings, run_pipeline, write_result_folder
 from appliance.storage.atomic import atomic_folder
-from appliance.storage.capture_folder import read_input_folder
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -23,14 +21,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace, config_loader) -> int:
-    if args.pitch_mm is not None and not args.pitch_mm > 0:
-        raise BadInput(f"--pitch-mm must be positive, got {args.pitch_mm}")
-    if args.out.exists():
-        raise BadInput(f"{args.out} exists already; choose a new folder")
+    data = read_capture_argument(args)
     config = config_loader()
-    data = read_input_folder(args.folder, pixel_pitch_mm=args.pitch_mm)
-    if args.leds:
-        data = data.select_leds(args.leds)
     settings = reconstruction_settings(config.pipeline)
     result = run_pipeline(data, settings)
     with atomic_folder(args.out) as folder:

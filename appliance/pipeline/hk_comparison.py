@@ -17,6 +17,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from appliance.pipeline.evaluate import angular_error_deg, depth_error
+from appliance.pipeline.flat_field import flat_field
 from appliance.pipeline.hk import Fresnel, ModelComparison, SkinParameters, compare_models, count_pixels_by_strength
 from appliance.pipeline.hk import equivalent_sigma_q, rho_histograms
 from appliance.pipeline.integrate import integrate_normals
@@ -85,6 +86,7 @@ def compare_models_on_frames(
     settings: ReconstructionSettings = ReconstructionSettings(),
     sigma_q_thresholds: Sequence[float] = (1.0, 100.0),
     truth: Mapping[str, np.ndarray] | None = None,
+    gains: np.ndarray | None = None,
 ) -> FrameComparison:
     """Compare Lambertian and HK on raw frames.
 
@@ -111,6 +113,8 @@ def compare_models_on_frames(
     truth : mapping, optional
         Ground truth: ``normals`` (H, W, 3), NaN off the finger, and optionally
         ``depth`` (H, W), for each model's angular and depth error.
+    gains : ndarray, (K, H, W), optional
+        Flat-field gain maps, divided out as the Lambertian pipeline does.
 
     Returns
     -------
@@ -120,7 +124,7 @@ def compare_models_on_frames(
         raise ValueError("parameter_sets is empty: name at least one HK parameter set")
     clock = time.perf_counter()
     lambertian_run = reconstruct(frames, lights, bit_depth=bit_depth, ambient=ambient,
-                                 pixel_pitch_mm=pixel_pitch_mm, mask=mask, settings=settings)
+                                 pixel_pitch_mm=pixel_pitch_mm, mask=mask, gains=gains, settings=settings)
     mask = lambertian_run.mask
     pipeline_s = time.perf_counter() - clock
 
@@ -128,7 +132,8 @@ def compare_models_on_frames(
     ambient_frame = np.zeros(raw.shape[1:], np.float32) if ambient is None else np.asarray(ambient, np.float32)
     pitch = pixel_pitch_mm if pixel_pitch_mm is not None else 1.0
     x, y = pixel_grid_mm(mask.shape, pitch)
-    samples = make_samples(np.clip(raw - ambient_frame, 0.0, None),
+    signal = raw - ambient_frame if gains is None else flat_field(raw, gains, ambient=ambient_frame)
+    samples = make_samples(np.clip(signal, 0.0, None),
                            raw >= settings.saturation_fraction * (2**bit_depth - 1), ambient_frame, mask, x, y)
     directions, irradiance = lights_at(samples, lights, lambertian_run.depth[mask])
     # in fractions of full scale, so that rho is at most about 1 and the report's sigma_q

@@ -223,8 +223,7 @@ def fit_depth_offset(samples: Samples, lights: LightSet, shape_heights: np.ndarr
 
     def cost(offset: float) -> float:
         solution = solve_at_heights(subset, lights, subset_heights + offset, rejection)
-        # Only pixels with redundant values say anything: three values always fit exactly.
-        ok = solution.lights_used >= MIN_REDUNDANT_LIGHTS
+        ok = solution.solved
         return float(np.median(solution.residual[ok] / np.maximum(solution.albedo[ok], 1e-12)))
 
     ratio = (np.sqrt(5.0) - 1.0) / 2.0
