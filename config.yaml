@@ -62,6 +62,7 @@ camera:
   bit_depth: 10
   frame_rate_hz: 0         # 0: render on demand
   exposure_us: 4000
+  exposure_control: true   # false: a sensor whose exposure cannot be set
 # A real camera (`appliance cameras` lists the devices and their stable by-id names):
 #   backend: v4l2
 #   device: /dev/v4l/by-id/usb-Vendor_Camera_SERIAL-video-index0

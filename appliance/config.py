@@ -147,6 +147,7 @@ class SimulatedCameraConfig(Section):
     bit_depth: Literal[8, 10, 12, 16] = 10
     frame_rate_hz: float = Field(0.0, ge=0, description="Simulated frame rate; 0 renders on demand.")
     exposure_us: float = Field(4000.0, gt=0, description="Exposure time, µs, ending at each frame's readout.")
+    exposure_control: bool = Field(True, description="Whether the exposure can be changed (a sensor without it: false).")
 
 
 class LedLinkTimingConfig(Section):

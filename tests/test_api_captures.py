@@ -8,9 +8,9 @@ import zipfile
 import cv2
 import httpx
 import numpy as np
+import pytest
 
 from appliance.calibration.record import read_record
-import pytest
 
 from tests.service_process import wait_for_job
 
@@ -163,10 +163,14 @@ def test_metrics_count_captures_by_outcome(service, finished_capture):
     assert "appliance_rig_state" in text
 
 
-def test_exposure_override_on_a_camera_without_one_is_refused_at_once(service):
-    response = service.post("/v1/captures", json={"exposure_us": 5000})
-    assert response.status_code == 400
-    assert response.json()["type"].endswith("/exposure_unsupported")
+def test_exposure_override_is_used_for_that_capture(service):
+    response = service.post("/v1/captures", json={"exposure_us": 5000, "leds": [1, 3, 5]})
+    assert response.status_code == 202, response.text
+    record = wait_for_job(service, response.headers["location"])
+    assert record["state"] == "succeeded", record
+    assert record["figures"]["exposure_us"] == pytest.approx(5000)
+    bad = service.post("/v1/captures", json={"exposure_us": -5})
+    assert bad.status_code in (400, 422) and bad.headers["content-type"] == "application/problem+json"
 
 
 def test_concurrent_capture_requests(service):

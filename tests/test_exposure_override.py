@@ -32,6 +32,8 @@ class CameraThatCannotRestore(SimulatedCamera):
 
 
 def test_an_override_on_a_camera_without_exposure_control_is_bad_input(small_config):
+    camera = small_config.camera.model_copy(update={"exposure_control": False})
+    small_config = small_config.model_copy(update={"camera": camera})
     service = build_service(small_config)
     assert not service.camera.supports_exposure
     with pytest.raises(ExposureUnsupported, match="has no exposure control"):

@@ -14,4 +14,5 @@ COMMAND_MODULES = (
     "compare_models",
     "cameras",
     "calibrate",
+    "exposure",
 )

@@ -46,7 +46,10 @@ def _simulated_camera(config: AppConfig, context: RigContext) -> Camera:
     from appliance.hardware.simulated import SimulatedCamera
 
     return SimulatedCamera(
-        context.simulated_world, frame_rate_hz=config.camera.frame_rate_hz, exposure_us=config.camera.exposure_us
+        context.simulated_world,
+        frame_rate_hz=config.camera.frame_rate_hz,
+        exposure_us=config.camera.exposure_us,
+        exposure_control=config.camera.exposure_control,
     )
 
 

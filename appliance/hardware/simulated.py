@@ -98,8 +98,12 @@ class SimulatedWorld:
             self._transport[index] = light_transport(self.surface, self.leds[index], self.scene)
         return self._transport[index]
 
-    def render(self) -> np.ndarray:
-        """Raw frame ``(H, W)`` under the current LED levels, with fresh sensor noise."""
+    def render(self, exposure_scale: float = 1.0) -> np.ndarray:
+        """Raw frame ``(H, W)`` under the current LED levels, with fresh sensor noise.
+
+        ``exposure_scale`` is the exposure relative to the one ``exposure_gain`` was set for:
+        all light, ambient included, scales with it.
+        """
         with self._lock:
             levels = self.levels.copy()
             if self._ambient is None:
@@ -107,7 +111,7 @@ class SimulatedWorld:
             light = self._ambient.copy()
             for index in np.flatnonzero(levels):
                 light += self.scene.exposure_gain * levels[index] * self._led_transport(int(index))
-            return expose(light, bit_depth=self.bit_depth, scene=self.scene, rng=self._rng)
+            return expose(light * exposure_scale, bit_depth=self.bit_depth, scene=self.scene, rng=self._rng)
 
     def render_sequence(self) -> tuple[np.ndarray, np.ndarray]:
         """Ambient frame ``(H, W)`` and one frame per LED ``(K, H, W)`` at full level,
@@ -181,10 +185,20 @@ class SimulatedCamera(Camera):
 
     name = "simulated"
 
-    def __init__(self, world: SimulatedWorld, *, frame_rate_hz: float = 0.0, exposure_us: float = 4000.0) -> None:
+    def __init__(
+        self,
+        world: SimulatedWorld,
+        *,
+        frame_rate_hz: float = 0.0,
+        exposure_us: float = 4000.0,
+        exposure_control: bool = True,
+    ) -> None:
         self.world = world
         self.frame_period_s = 1.0 / frame_rate_hz if frame_rate_hz > 0 else 0.0
-        self.exposure_s = min(exposure_us / 1e6, self.frame_period_s) if self.frame_period_s else exposure_us / 1e6
+        # The scene's exposure_gain is the brightness at the configured exposure.
+        self.nominal_exposure_s = exposure_us / 1e6
+        self.exposure_s = self._fit_in_frame(self.nominal_exposure_s)
+        self.exposure_control = exposure_control
         self._clock_origin_s = monotonic_s()
         self._sequence = 0
         self.is_open = False
@@ -203,6 +217,21 @@ class SimulatedCamera(Camera):
     def close(self) -> None:
         self.is_open = False
 
+    def _fit_in_frame(self, exposure_s: float) -> float:
+        return min(exposure_s, self.frame_period_s) if self.frame_period_s else exposure_s
+
+    @property
+    def supports_exposure(self) -> bool:
+        return self.exposure_control
+
+    def set_exposure_us(self, exposure_us: float) -> float:
+        if not self.exposure_control:
+            return super().set_exposure_us(exposure_us)
+        if not exposure_us > 0:
+            raise BadInput(f"exposure must be positive, got {exposure_us} us")
+        self.exposure_s = self._fit_in_frame(exposure_us / 1e6)
+        return self.exposure_s * 1e6
+
     def _next_exposure_start(self, not_before_s: float) -> float:
         earliest = max(not_before_s, monotonic_s())
         if not self.frame_period_s:
@@ -220,7 +249,7 @@ class SimulatedCamera(Camera):
         wait = start - monotonic_s()
         if wait > 0:
             time.sleep(wait)
-        pixels = self.world.render()
+        pixels = self.world.render(self.exposure_s / self.nominal_exposure_s)
         wait = delivered - monotonic_s()
         if wait > 0:
             time.sleep(wait)
