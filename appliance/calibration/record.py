@@ -190,19 +190,7 @@ def _read_gain(folder: Path, name: Any, shape: tuple[int, int] | None, *, what: 
 def read_record(folder: Path) -> CalibrationRecord:
     """Read and validate a calibration folder."""
     folder = Path(folder)
-    path = folder / RECORD_FILE
-    if not path.is_file():
-        raise BadInput(f"{folder} has no {RECORD_FILE}")
-    try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise BadInput(f"{RECORD_FILE} is not valid JSON: {exc}") from None
-    if not isinstance(meta, dict):
-        raise BadInput(f"{RECORD_FILE} must hold a JSON object")
-    if meta.get("format") != RECORD_FORMAT:
-        raise BadInput(f"{RECORD_FILE} format is {meta.get('format')!r}, expected {RECORD_FORMAT!r}")
-    if meta.get("version") != RECORD_VERSION:
-        raise BadInput(f"{RECORD_FILE} version {meta.get('version')!r} is not supported (only {RECORD_VERSION})")
+    meta = validation.versioned_document(folder, RECORD_FILE, format_name=RECORD_FORMAT, version=RECORD_VERSION)
     created = meta.get("created_utc")
     if not isinstance(created, str):
         raise BadInput(f"{RECORD_FILE} needs created_utc, a UTC time like 2026-01-01T12:00:00Z")

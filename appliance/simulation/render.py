@@ -49,6 +49,9 @@ def surface_points_mm(surface: Surface) -> np.ndarray:
     return np.stack([x, y, surface.height_mm], axis=-1)
 
 
+# The near-light model is written here once more, on purpose, rather than taken from
+# appliance.pipeline.lights: the simulator is the pipeline's referee, and a mistake shared
+# by both would never show up against the ground truth.
 def incident_light(points_mm: np.ndarray, led: Led) -> tuple[np.ndarray, np.ndarray]:
     """Unit light vectors toward the LED ``(..., 3)`` and irradiance factor ``(...)``.
 

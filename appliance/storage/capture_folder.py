@@ -16,7 +16,7 @@ import numpy as np
 
 from appliance.calibration.record import CalibrationRecord, read_record, write_record
 from appliance.errors import BadInput
-from appliance.validation import number
+from appliance.validation import number, versioned_document
 from appliance.pipeline.lights import LightSet
 
 CAPTURE_FORMAT = "fingerprint-capture"
@@ -114,24 +114,12 @@ def _check_bit_depth(images: np.ndarray, bit_depth: int, names: list[str]) -> No
 def read_capture_folder(folder: Path) -> CaptureData:
     """Read and validate a capture folder (``capture.json`` and its images)."""
     folder = Path(folder)
-    meta_path = folder / "capture.json"
     if not folder.is_dir():
         raise BadInput(f"{folder} is not a folder")
-    if not meta_path.is_file():
-        raise BadInput(f"{folder} has no capture.json")
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise BadInput(f"capture.json is not valid JSON: {exc}") from None
-    if not isinstance(meta, dict):
-        raise BadInput("capture.json must hold a JSON object")
-    for key in ("format", "version", "bit_depth", "leds"):
+    meta = versioned_document(folder, "capture.json", format_name=CAPTURE_FORMAT, version=CAPTURE_VERSION)
+    for key in ("bit_depth", "leds"):
         if key not in meta:
             raise BadInput(f"capture.json lacks the required key {key!r}")
-    if meta["format"] != CAPTURE_FORMAT:
-        raise BadInput(f"capture.json format is {meta['format']!r}, expected {CAPTURE_FORMAT!r}")
-    if meta["version"] != CAPTURE_VERSION:
-        raise BadInput(f"capture.json version {meta['version']!r} is not supported (only {CAPTURE_VERSION})")
     bit_depth = meta["bit_depth"]
     if bit_depth not in (8, 10, 12, 14, 16) or isinstance(bit_depth, bool):
         raise BadInput(f"capture.json bit_depth must be one of 8, 10, 12, 14, 16, got {bit_depth!r}")
