@@ -252,11 +252,11 @@ def block_mean(images: np.ndarray, factor: int) -> np.ndarray:
 
 def coarse_depth(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, mask: np.ndarray,
                  x: np.ndarray, y: np.ndarray, pitch: float, lights: LightSet,
-                 settings: ReconstructionSettings, factor: int) -> tuple[np.ndarray, np.ndarray]:
+                 settings: ReconstructionSettings, factor: int) -> np.ndarray:
     """Smooth finger height (mm) under near lights, by alternation on a coarse grid.
 
-    Returns the coarse depth upsampled to the full grid (filled past the mask so it can
-    be sampled anywhere on it) and the full-grid mask it covers.
+    Returns the coarse depth upsampled to the full grid ``(H, W)`` float32, filled past the
+    mask so that it can be sampled anywhere on it.
     """
     coarse_mask = block_mean(mask.astype(np.float32), factor) > 0.999
     samples = make_samples(
@@ -284,11 +284,11 @@ def coarse_depth(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, ma
     filled = masked_blur(coarse, coarse_mask, 2.0)
     filled[coarse_mask] = coarse[coarse_mask]
     rows, cols = mask.shape
-    upsampled = np.empty((rows, cols), dtype=np.float32)
+    # Block centres line up with cv2.resize's pixel-centre convention; the rows and columns
+    # the blocks left over at the bottom and right take the edge's value.
     inner = cv2.resize(filled, (coarse_mask.shape[1] * factor, coarse_mask.shape[0] * factor),
                        interpolation=cv2.INTER_LINEAR)
-    upsampled[:] = np.pad(inner, ((0, rows - inner.shape[0]), (0, cols - inner.shape[1])), mode="edge")
-    return upsampled, coarse_mask
+    return np.pad(inner, ((0, rows - inner.shape[0]), (0, cols - inner.shape[1])), mode="edge").astype(np.float32)
 
 
 def reconstruct(
@@ -371,7 +371,7 @@ def _reconstruct(
     if lights.any_near:
         clock = time.perf_counter()
         factor = max(1, int(round(COARSE_PITCH_MM / pitch)))
-        smooth_depth, _ = coarse_depth(lit, saturated, ambient_frame, mask, x, y, pitch, lights, settings, factor)
+        smooth_depth = coarse_depth(lit, saturated, ambient_frame, mask, x, y, pitch, lights, settings, factor)
         heights = smooth_depth[mask]
         timings["near_light"] = time.perf_counter() - clock
 
