@@ -164,3 +164,20 @@ def test_cancel_a_running_capture(small_config):
         assert client.post(queued + "/cancel").status_code == 409  # already finished
         assert client.delete(running).status_code == 204
         assert client.get(running).status_code == 404
+
+
+def test_a_failed_job_is_still_known_after_a_restart(flaky, small_config):
+    service, leds = flaky
+    leds.fail_on_led = 2
+    with serving(service) as base, httpx.Client(base_url=base, timeout=30) as client:
+        failed = wait_for_job(client, client.post("/v1/captures").headers["location"])
+        assert failed["state"] == "failed"
+    restarted = build_service(small_config)
+    with serving(restarted) as base, httpx.Client(base_url=base, timeout=30) as client:
+        record = client.get(f"/v1/captures/{failed['id']}").json()
+        assert record["state"] == "failed" and record["error"]["type"] == "controller_timeout"
+        listed = client.get("/v1/captures").json()
+        assert failed["id"] in [job["id"] for job in listed["items"]]
+        assert client.get(f"/v1/captures/{failed['id']}/depth").status_code == 409  # no results
+        assert client.delete(f"/v1/captures/{failed['id']}").status_code in (200, 204)
+        assert client.get(f"/v1/captures/{failed['id']}").status_code == 404

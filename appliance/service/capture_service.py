@@ -389,12 +389,23 @@ class CaptureService:
             self.failures_total.inc("internal_error")
         finally:
             job.timings_s.setdefault("total", time.perf_counter() - started)
+            if job.state in ("failed", "cancelled"):
+                self._store_outcome(job)
             self.captures_total.inc(job.state)
             for stage, seconds in job.timings_s.items():
                 self.stage_seconds.observe(seconds, stage)
             self.current = None
             if self.rig_state in ("capturing", "processing"):
                 self.rig_state = "idle"
+
+    def _store_outcome(self, job: Job) -> None:
+        """Keep a failed or cancelled job's record (no frames) so a kiosk polling after a
+        restart still learns why; it lists, expires and deletes like any capture."""
+        try:
+            self.store.save(job.id, lambda folder: job.to_record())
+        except (ApplianceError, OSError):
+            # Typically storage_full: the job's own error already says so, in memory.
+            log.warning("could not store the record of %s capture %s", job.state, job.id)
 
     def status(self) -> dict[str, Any]:
         return {
