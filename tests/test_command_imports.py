@@ -62,3 +62,9 @@ def test_help_lists_every_command_without_importing_any(tmp_path):
     modules = modules_loaded_by(["--help"], cwd=tmp_path)
     assert [m for m in modules if m.startswith("appliance.commands.")] == []
     assert heavy(modules, ("pydantic", "numpy")) == []
+
+
+def test_reconstruct_help_needs_neither_scipy_nor_the_configuration(tmp_path):
+    # reconstruct imports the pipeline (scipy) and pydantic only once it runs, while its frames decode.
+    modules = modules_loaded_by(["reconstruct", "--help"], cwd=tmp_path)
+    assert heavy(modules, ("scipy", "pydantic", "appliance.pipeline.reconstruct", "appliance.config")) == []

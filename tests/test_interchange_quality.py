@@ -56,3 +56,15 @@ def test_the_template_read_back_matches_its_own_print_and_not_another_finger(sha
     other = nbis_engine.bozorth3(nbis_engine.minutiae(simulated_print(finger_id=2)), template)
     assert own >= 40  # Bozorth3's usual threshold for a match
     assert other < own / 2
+
+
+def test_the_nfiq2_model_built_ahead_on_its_own_thread_serves_the_next_score(sharp, monkeypatch):
+    # reconstruct starts the build before reading its frames; nfiq2 must then reuse that model.
+    built = []
+    original = nbis_engine._nbis.new_nbis_extractor
+    monkeypatch.setattr(nbis_engine._nbis, "new_nbis_extractor", lambda settings: built.append(1) or original(settings))
+    nbis_engine._extractor.cache_clear()
+    nbis_engine.prepare_nfiq2()
+    score = nbis_engine.nfiq2(sharp)  # waits for the build if it is still running
+    assert score.score is not None
+    assert built == [1]

@@ -163,4 +163,4 @@ def test_reconstruct_reports_progress_on_stderr(good_capture, tmp_path, write_co
     json.loads(output.out)  # stdout stays the JSON report
     stages = [line.split(" (")[0] for line in output.err.splitlines() if line.startswith("reconstruct: ")]
     assert stages == [f"reconstruct: reading {good_capture}", "reconstruct: reconstructing 7 frames of 320x240",
-                      "reconstruct: assessing the print", f"reconstruct: writing results into {tmp_path / 'res'}"]
+                      f"reconstruct: assessing the print and writing results into {tmp_path / 'res'}"]

@@ -1,16 +1,21 @@
-"""``appliance reconstruct DIR --out OUT``: a capture or DiLiGenT folder into a results folder."""
+"""``appliance reconstruct DIR --out OUT``: a capture or DiLiGenT folder into a results folder.
+
+A person waits for this at the kiosk, so the work that does not hold the GIL runs beside
+the work that does: NFIQ 2's model is built from the start, the frames are decoded while
+the pipeline's modules (scipy) are imported, and the print is scored while the results are
+written.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from appliance.commands.options import parse_led_list, progress_printer, read_capture_argument
-from appliance.reconstruction.assess import assess
-from appliance.reconstruction.inputs import reconstruction_settings
-from appliance.reconstruction.run import run_pipeline, write_result_folder
+from appliance.interchange import nbis_engine
 from appliance.storage.atomic import atomic_folder
 
 
@@ -23,28 +28,50 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, config_loader) -> int:
-    config = config_loader()
+    nbis_engine.prepare_nfiq2()
     progress = progress_printer("reconstruct")
-    # The command's own steps around the pipeline's stages (``timings_s``), in seconds.
+    # The command's steps (seconds of this thread's wall clock; ``pipeline`` holds the
+    # stages of ``timings_s``): with the start-up before ``run`` they make the process's time.
     steps_s: dict[str, float] = {}
     clock = time.perf_counter()
+    config = config_loader()
+    steps_s["config"] = time.perf_counter() - clock
+    # The same steps' own durations on the worker thread, overlapped with the main thread's.
+    background_s: dict[str, float] = {}
     progress(f"reading {args.folder}")
-    data = read_capture_argument(args, max_leds=config.pipeline.max_leds)
-    settings = reconstruction_settings(config.pipeline)
-    frames = data.frames.shape
-    steps_s["read"] = time.perf_counter() - clock
-    progress(f"reconstructing {frames[0]} frames of {frames[2]}x{frames[1]}")
-    result = run_pipeline(data, settings)
-    clock = time.perf_counter()
-    progress("assessing the print")
-    quality = assess(result, data, config.quality)
-    steps_s["quality"] = time.perf_counter() - clock
-    clock = time.perf_counter()
-    progress(f"writing results into {args.out}")
-    with atomic_folder(args.out) as folder:
-        write_result_folder(folder, data, result, settings, quality=quality)
-    steps_s["write"] = time.perf_counter() - clock
-    report = {"out": str(args.out), "timings_s": result.timings_s, "command_s": steps_s, **result.figures,
-              "quality": quality}
+    with ThreadPoolExecutor(max_workers=1) as worker:
+        clock = time.perf_counter()
+        reading = worker.submit(timed, background_s, "read", read_capture_argument, args,
+                                max_leds=config.pipeline.max_leds)
+        # Imported here, not at the top, so that they load while the frames are decoded
+        # (and so that ``reconstruct --help`` needs neither scipy nor the pipeline).
+        from appliance.reconstruction.assess import assess
+        from appliance.reconstruction.inputs import reconstruction_settings
+        from appliance.reconstruction.run import run_pipeline, write_result_folder
+
+        steps_s["import"] = time.perf_counter() - clock
+        data = timed(steps_s, "read", reading.result)
+        settings = reconstruction_settings(config.pipeline)
+        frames = data.frames.shape
+        progress(f"reconstructing {frames[0]} frames of {frames[2]}x{frames[1]}")
+        result = timed(steps_s, "pipeline", run_pipeline, data, settings)
+        progress(f"assessing the print and writing results into {args.out}")
+        clock = time.perf_counter()
+        assessing = worker.submit(timed, background_s, "quality", assess, result, data, config.quality)
+        with atomic_folder(args.out) as folder:
+            write_result_folder(folder, data, result, settings,
+                                quality=lambda: timed(steps_s, "quality", assessing.result))
+        steps_s["write"] = time.perf_counter() - clock - steps_s["quality"]
+    report = {"out": str(args.out), "timings_s": result.timings_s, "command_s": steps_s,
+              "background_s": background_s, **result.figures, "quality": assessing.result()}
     print(json.dumps(report, indent=2))
     return 0
+
+
+def timed(seconds: dict[str, float], step: str, function, *args, **kwargs):
+    """``function(*args, **kwargs)``, its wall-clock duration stored as ``seconds[step]``."""
+    clock = time.perf_counter()
+    try:
+        return function(*args, **kwargs)
+    finally:
+        seconds[step] = time.perf_counter() - clock

@@ -5,7 +5,7 @@
 minutiae functions raise ``NbisUnavailable`` (a 503 over REST).
 
 Prints go in as ``(H, W)`` uint8 arrays at 500 ppi, ridges dark on white. The extractors
-load NFIQ 2's model (about a second) once per process, on first use.
+load NFIQ 2's model (about 0.3 s) once per process, on first use or ahead of it (``prepare_nfiq2``).
 """
 
 from __future__ import annotations
@@ -68,6 +68,24 @@ def _extractor(with_nfiq2: bool):
         min_quality=0.0, get_center=False, check_fingerprint=False, compute_nfiq2=with_nfiq2, ppi=PPI
     )
     return _nbis.new_nbis_extractor(settings)
+
+
+def prepare_nfiq2() -> None:
+    """Start building NFIQ 2's model (about 0.3 s) on a thread of its own.
+
+    The bindings let go of the GIL while NIST's library builds it, so a process that will
+    score a print reads and reconstructs meanwhile; ``nfiq2`` waits for the build to end.
+    """
+    if _nbis is not None:
+        threading.Thread(target=_build_nfiq2_model, name="nfiq2-model", daemon=True).start()
+
+
+def _build_nfiq2_model() -> None:
+    with _lock:
+        try:
+            _extractor(True)
+        except _nbis.NbisError:
+            pass  # nfiq2() tries again and reports why the print has no score
 
 
 def _require() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +12,7 @@ from appliance.pipeline.evaluate import accuracy_figures
 from appliance.pipeline.reconstruct import Reconstruction, ReconstructionSettings, reconstruct
 from appliance.reconstruction.inputs import calibrated_inputs
 from appliance.storage.capture_folder import CaptureData, write_truth
-from appliance.storage.results import write_results
+from appliance.storage.results import write_result_files, write_summary
 
 
 def run_pipeline(data: CaptureData, settings: ReconstructionSettings) -> Reconstruction:
@@ -40,13 +41,17 @@ def write_result_folder(
     result: Reconstruction,
     settings: ReconstructionSettings,
     *,
-    quality: dict[str, Any] | None = None,
+    quality: Callable[[], dict[str, Any] | None] = lambda: None,
 ) -> dict[str, Any]:
     """Write the results folder, with the capture's ``truth/`` beside it when it has one.
 
-    ``quality`` is the verdict (``reconstruction.assess``); the capture's ``finger`` and
-    ``subject`` (from its capture.json) are written beside it.
+    ``quality`` returns the verdict (``reconstruction.assess``); it is called once every
+    other file is written, so that NFIQ 2 can score the print meanwhile. The capture's
+    ``finger`` and ``subject`` (from its capture.json) are written beside it.
     """
+    depth_png = write_result_files(folder, result)
+    if data.truth:
+        write_truth(folder / "truth", data.truth)
     description = {
         "software": f"fingerprint-appliance {__version__}",
         "method": "lambertian",
@@ -55,9 +60,7 @@ def write_result_folder(
         "parameters": dataclasses.asdict(settings),
         "finger": data.metadata.get("finger", 0),
         "subject": data.metadata.get("subject"),
-        "quality": quality,
+        "quality": quality(),
     }
-    summary = write_results(folder, result, pixel_pitch_mm=data.pixel_pitch_mm, description=description)
-    if data.truth:
-        write_truth(folder / "truth", data.truth)
-    return summary
+    return write_summary(folder, result, pixel_pitch_mm=data.pixel_pitch_mm, depth_png=depth_png,
+                         description=description)

@@ -619,7 +619,7 @@ class CaptureService:
                 extra = {**data.metadata, "label": job.request.label, "created": job.created}
                 write_capture_folder(folder / "capture", data, extra=extra)
                 (folder / "results").mkdir()
-                write_result_folder(folder / "results", data, result, settings, quality=job.quality)
+                write_result_folder(folder / "results", data, result, settings, quality=lambda: job.quality)
                 job.timings_s["total"] = time.perf_counter() - started
                 # The stored record says succeeded; the job says so only once the folder is in place.
                 return {**job.to_record(), "state": "succeeded", "finished": utc_now()}

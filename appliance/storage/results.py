@@ -31,14 +31,11 @@ def _write(path: Path, data: bytes) -> None:
         handle.write(data)
 
 
-def write_results(
-    folder: Path,
-    result: Reconstruction,
-    *,
-    pixel_pitch_mm: float | None,
-    description: dict[str, Any],
-) -> dict[str, Any]:
-    """Write every file of the results folder into ``folder``; return ``result.json``'s content."""
+def write_result_files(folder: Path, result: Reconstruction) -> tuple[float, float]:
+    """Write every file of the results folder but ``result.json`` into ``folder``.
+
+    Returns ``depth.png``'s ``(offset, scale)`` in the depth's unit, for ``write_summary``.
+    """
     np.save(folder / "normals.npy", result.normals)
     np.save(folder / "depth.npy", result.depth)
     np.save(folder / "albedo.npy", result.albedo)
@@ -53,7 +50,21 @@ def write_results(
     _write(folder / "ridges.png", formats.png_bytes(result.ridges))
     if result.fingerprint is not None:
         _write(folder / "fingerprint.png", formats.png_bytes(result.fingerprint, dpi=25.4 / PPI_500_MM))
+    return offset, scale
+
+
+def write_summary(
+    folder: Path,
+    result: Reconstruction,
+    *,
+    pixel_pitch_mm: float | None,
+    depth_png: tuple[float, float],
+    description: dict[str, Any],
+) -> dict[str, Any]:
+    """Write ``result.json`` into ``folder`` and return its content; ``depth_png`` is what
+    ``write_result_files`` returned."""
     unit = "mm" if pixel_pitch_mm is not None else "px"
+    offset, scale = depth_png
     summary = {
         **description,
         "depth_unit": unit,
