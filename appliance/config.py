@@ -8,8 +8,10 @@ can be overridden from the environment as ``APPLIANCE_<SECTION>__<KEY>`` (for ex
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import types
 import typing
 from collections.abc import Mapping
 from importlib import resources
@@ -18,7 +20,6 @@ from typing import Annotated, Any, Literal, Union
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
-from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 from firmware_protocol.constants import HEARTBEAT_PERIOD_MS, HOST_ACK_TIMEOUT_MS, HOST_RETRIES, WATCHDOG_TIMEOUT_MS
 
@@ -548,10 +549,10 @@ class PlacementConfig(Section):
         None, gt=0, description="Capture once placement has held ready this long; null: only on request.")
 
 
-class AppConfig(BaseSettings):
+class AppConfig(BaseModel):
     """The whole configuration; see ``config.yaml`` for the documented defaults."""
 
-    model_config = SettingsConfigDict(env_prefix="APPLIANCE_", env_nested_delimiter="__", extra="forbid")
+    model_config = ConfigDict(extra="forbid", validate_default=True)
 
     api: ApiConfig = ApiConfig()
     store: StoreConfig = StoreConfig()
@@ -567,18 +568,6 @@ class AppConfig(BaseSettings):
     wsbd: WsbdConfig = WsbdConfig()
     preview: PreviewConfig = PreviewConfig()
     placement: PlacementConfig = PlacementConfig()
-
-    @classmethod
-    def settings_customise_sources(
-        cls,
-        settings_cls: type[BaseSettings],
-        init_settings: PydanticBaseSettingsSource,
-        env_settings: PydanticBaseSettingsSource,
-        dotenv_settings: PydanticBaseSettingsSource,
-        file_secret_settings: PydanticBaseSettingsSource,
-    ) -> tuple[PydanticBaseSettingsSource, ...]:
-        # The environment overrides the file, as an operator expects of a systemd drop-in.
-        return (env_settings, init_settings)
 
 
 def find_config(explicit: str | os.PathLike[str] | None = None) -> Path | None:
@@ -633,22 +622,73 @@ ENVIRONMENT_PREFIX = "APPLIANCE_"
 ENVIRONMENT_OTHERS = ("APPLIANCE_CONFIG",)  # read by find_config, not a key
 
 
-def unknown_environment_keys(environ: Mapping[str, str]) -> list[str]:
-    """``APPLIANCE_*`` variables that name no configuration key: pydantic-settings would
-    ignore them, so a misspelt override would silently not apply."""
+def environment_overrides(environ: Mapping[str, str]) -> tuple[dict[str, Any], list[str]]:
+    """The ``APPLIANCE_<SECTION>__<KEY>`` variables as nested configuration data, and the
+    names of those that name no key (a misspelt override must not silently not apply).
+
+    Names are case-insensitive. A value is text for pydantic to convert, except where the
+    key holds a section, a list or a mapping: there it is JSON
+    (``APPLIANCE_SIMULATOR__RIDGE_PERIOD_RANGE_MM='[0.4, 0.5]'``).
+    """
+    overrides: dict[str, Any] = {}
     unknown = []
     for name in sorted(environ):
         if not name.upper().startswith(ENVIRONMENT_PREFIX) or name.upper() in ENVIRONMENT_OTHERS:
             continue
+        path = name[len(ENVIRONMENT_PREFIX):].lower().split("__")
         models: list[Any] = [AppConfig]
-        for part in name[len(ENVIRONMENT_PREFIX):].lower().split("__"):
+        for part in path:
             fields = [model.model_fields[part] for model in models if part in model.model_fields]
             if not fields:
                 unknown.append(name)
                 break
             models = [kind for field in fields for kind in _annotation_parts(field.annotation)
                       if isinstance(kind, type) and issubclass(kind, BaseModel)]
-    return unknown
+        else:
+            target = overrides
+            for part in path[:-1]:
+                if not isinstance(target.get(part), dict):
+                    target[part] = {}
+                target = target[part]
+            target[path[-1]] = _environment_value(name, environ[name], [field.annotation for field in fields])
+    return overrides, unknown
+
+
+def _environment_value(name: str, text: str, annotations: list[Any]) -> Any:
+    """An override's value: JSON where the key admits structured values, else the text."""
+    kinds = [kind for annotation in annotations for kind in _union_members(annotation)]
+    if not any(_is_structured(kind) for kind in kinds):
+        return text
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        if all(_is_structured(kind) for kind in kinds):
+            raise ConfigError(f"{name} must be JSON (its key holds a list, mapping or section), got {text!r}") from None
+        return text
+
+
+def _union_members(annotation: Any) -> list[Any]:
+    """The alternatives of an annotation (through ``Annotated`` and unions), ``None`` left out."""
+    origin = typing.get_origin(annotation)
+    if origin is Annotated:
+        return _union_members(typing.get_args(annotation)[0])
+    if origin is Union or origin is types.UnionType:
+        return [kind for argument in typing.get_args(annotation) for kind in _union_members(argument)]
+    return [] if annotation is type(None) else [annotation]
+
+
+def _is_structured(kind: Any) -> bool:
+    kind = typing.get_origin(kind) or kind
+    return isinstance(kind, type) and issubclass(kind, (BaseModel, list, tuple, dict, set, frozenset))
+
+
+def _merged(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``override``'s values in place, mappings merged key by key."""
+    merged = dict(base)
+    for key, value in override.items():
+        old = merged.get(key)
+        merged[key] = _merged(old, value) if isinstance(old, dict) and isinstance(value, dict) else value
+    return merged
 
 
 def _describe(error: dict[str, Any]) -> str:
@@ -677,11 +717,12 @@ def load_config(explicit: str | os.PathLike[str] | None = None) -> tuple[AppConf
             raise ConfigError(f"cannot read configuration {path}: {exc.strerror}") from None
         except UnicodeDecodeError as exc:
             raise ConfigError(f"{path} is not a YAML text file (not UTF-8 at byte {exc.start})") from None
-    unknown = unknown_environment_keys(os.environ)
+    overrides, unknown = environment_overrides(os.environ)
     if unknown:
         raise ConfigError(f"unknown configuration key in the environment: {', '.join(unknown)} "
                           f"(overrides are {ENVIRONMENT_PREFIX}<SECTION>__<KEY>, e.g. APPLIANCE_API__PORT)")
-    data = _read_yaml(text, source)
+    # The environment overrides the file, as an operator expects of a systemd drop-in.
+    data = _merged(_read_yaml(text, source), overrides)
     try:
         config = AppConfig(**data)
     except ValidationError as exc:

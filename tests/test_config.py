@@ -42,6 +42,27 @@ def test_environment_overrides_file(write_config, monkeypatch):
     assert load_config(path)[0].api.port == 9100
 
 
+def test_environment_overrides_merge_into_the_file_and_take_json_where_a_key_holds_a_list(write_config, monkeypatch):
+    path = write_config({"api": {"port": 9001, "queue_size": 3}})
+    monkeypatch.setenv("appliance_api__host", "::1")  # names are case-insensitive
+    monkeypatch.setenv("APPLIANCE_SIMULATOR__RIDGE_PERIOD_RANGE_MM", "[0.42, 0.5]")
+    config = load_config(path)[0]
+    assert (config.api.host, config.api.port, config.api.queue_size) == ("::1", 9001, 3)
+    assert config.simulator.ridge_period_range_mm == (0.42, 0.5)
+
+
+@pytest.mark.parametrize("name, value, expected", [
+    ("APPLIANCE_SIMULATOR__RIDGE_PERIOD_RANGE_MM", "0.4,0.5", "must be JSON"),
+    ("APPLIANCE_API__PORT", "ninety", "api.port = 'ninety'"),
+])
+def test_a_bad_environment_value_names_the_variable_or_key(write_config, monkeypatch, name, value, expected):
+    path = write_config({})
+    monkeypatch.setenv(name, value)
+    with pytest.raises(ConfigError) as error:
+        load_config(path)
+    assert expected in error.value.detail
+
+
 @pytest.mark.parametrize(
     "extra, expected",
     [
