@@ -8,7 +8,8 @@ Run from the repository root::
 For every scene and size it prints the mean and median angular error of the normals
 against the simulator's truth, the depth error (RMS after removing the constant, in
 micrometres), the ridge-spacing error in the 500 ppi print (median and worst usable
-block), per-stage times (medians over repeats) and the peak memory of one
+block), per-stage times (medians over repeats; "samples" is the gather of the masked
+pixels' values, which the baseline below takes untimed) and the peak memory of one
 reconstruction (tracemalloc, numpy's allocations included). The baseline, measured in
 the same run on the same frames, mask and light geometry, is plain least squares on
 every value with no rejection; it is timed after every repeat of the pipeline, and a
@@ -158,7 +159,7 @@ def print_tables(rows: list[dict]) -> None:
               f"{r['plain_median_deg']:>11.2f}{r['mean_deg'] / r['plain_mean_deg']:>7.2f}{r['depth_rms_um']:>10.1f}"
               f"{r['spacing_median_pct']:>15.2f}{r['spacing_max_pct']:>7.2f}{r['usable_area_mm2']:>12.0f}")
     stage_names = sorted({name for r in rows for name in r["stages_s"]},
-                         key=["mask", "near_light", "normals", "integration", "ridges"].index)
+                         key=["mask", "near_light", "samples", "normals", "integration", "ridges"].index)
     print("\nTime (median seconds over repeats) and peak memory of one reconstruction")
     header = f"{'scene':<12}{'MP':>5}{'total s':>9}" + "".join(f"{n:>12}" for n in stage_names) + \
         f"{'plain LS s':>12}{'peak MB':>9}"

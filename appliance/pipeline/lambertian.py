@@ -82,11 +82,14 @@ class PixelSolution:
                    np.concatenate([part.solved for part in parts]),
                    np.concatenate([part.residual for part in parts]))
 
-    @property
+    # Worked out once (the pipeline reads each several times), frozen as the fields are.
+    @functools.cached_property
     def albedo(self) -> np.ndarray:
-        return np.sqrt(np.einsum("nj,nj->n", self.scaled_normals, self.scaled_normals))
+        x, y, z = (self.scaled_normals[:, axis] for axis in range(3))
+        # Column by column: twice as fast as an einsum over the rows' three values.
+        return np.sqrt(x * x + y * y + z * z)
 
-    @property
+    @functools.cached_property
     def normals(self) -> np.ndarray:
         """Unit normals ``(N, 3)``, zero where unsolved (``0 / tiny``: no masked copies)."""
         rho = self.albedo
@@ -159,7 +162,11 @@ def rank_rejection(intensities: np.ndarray, valid: np.ndarray, *, min_lights: in
     brightest = _first_of_ties(masked == masked.max(axis=0))
     brightest &= count > min_lights
     out = valid & ~brightest
-    raised = intensities + (~out) * np.asarray(_FAR_ABOVE, intensities.dtype)
+    # The left-out values raised far above the rest (the same sum as ``intensities +
+    # (~out) * far``, without numpy's slow bool-times-float loop).
+    raised = (~out).astype(intensities.dtype)
+    raised *= np.asarray(_FAR_ABOVE, intensities.dtype)
+    raised += intensities
     darkest = _first_of_ties(raised == raised.min(axis=0))
     darkest &= count > min_lights + 2
     out &= ~darkest
@@ -262,9 +269,14 @@ def solve_normal_equations(
             factors = _adjugate(tuple(_light_products(directions) @ weights), counts(valid) >= MIN_LIGHTS)
     co_a, co_b, co_c, co_d, co_e, co_f, inverse, solved = factors
     scaled = np.empty((3, len(inverse)), dtype=np.result_type(inverse, rx))
-    np.multiply(co_a * rx + co_b * ry + co_c * rz, inverse, out=scaled[0])
-    np.multiply(co_b * rx + co_d * ry + co_e * rz, inverse, out=scaled[1])
-    np.multiply(co_c * rx + co_e * ry + co_f * rz, inverse, out=scaled[2])
+    term = np.empty_like(scaled[0])
+    # Row by row ``(c1 rx + c2 ry + c3 rz) / determinant``, summed in that order (the
+    # rounding of the whole-array form), without a temporary per product.
+    for row, (first, second, third) in zip(scaled, ((co_a, co_b, co_c), (co_b, co_d, co_e), (co_c, co_e, co_f))):
+        np.multiply(first, rx, out=row)
+        row += np.multiply(second, ry, out=term)
+        row += np.multiply(third, rz, out=term)
+        row *= inverse
     return scaled, solved
 
 
@@ -283,8 +295,9 @@ def _predict(scaled_normals: np.ndarray, directions: np.ndarray) -> np.ndarray:
 
 
 def _rms_residual(intensities: np.ndarray, predicted: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    difference = intensities - predicted
-    difference *= valid
+    """RMS of (measured - predicted) over the valid values, ``(N,)``; ``predicted`` is overwritten."""
+    difference = np.subtract(intensities, predicted, out=predicted)
+    difference *= valid.astype(difference.dtype)  # numpy's bool-times-float loop is slower
     squared = np.einsum("kn,kn->n", difference, difference)
     return np.sqrt(squared / np.maximum(counts(valid), 1))
 
@@ -433,33 +446,39 @@ def _solve_block(values: np.ndarray, saturated: np.ndarray, dark_floor: np.ndarr
             changed = (keep != used).any(axis=0)
             if not changed.any():  # every estimate stays: so would the next round's values
                 break
-            refit, refit_solved = _solve_changed(values, keep, directions, changed)
-            # Where the refit is undetermined the previous estimate and its values stay.
-            np.copyto(scaled, refit, where=refit_solved)
-            np.copyto(used, keep, where=refit_solved)
-            solved |= refit_solved
+            _refit_changed(values, keep, directions, changed, scaled, used, solved)
     return scaled, used, solved, _rms_residual(values, _predict(scaled, directions), used)
 
 
-def _solve_changed(values: np.ndarray, valid: np.ndarray, directions: np.ndarray,
-                   changed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``solve_normal_equations``, where only the ``changed`` pixels need it.
+def _refit_changed(values: np.ndarray, keep: np.ndarray, directions: np.ndarray, changed: np.ndarray,
+                   scaled: np.ndarray, used: np.ndarray, solved: np.ndarray) -> None:
+    """Solve again on the values ``keep`` where they ``changed``; update the rest in place.
 
-    A pixel whose values are those of its current estimate would get that estimate again;
-    after the first refinement round that is most pixels, so when fewer than half
-    changed only they are solved (gathered by ``np.compress``, which keeps rows
-    contiguous), and the others come back zero and unsolved: the caller keeps theirs.
+    ``scaled`` (3, n), ``used`` (K, n) and ``solved`` (n,) take the refit where it is
+    determined; where it is not, the previous estimate and its values stay. A pixel whose
+    values are those of its current estimate would get that estimate again; after the
+    first refinement round that is most pixels, so when fewer than half changed only
+    they are solved (gathered by ``np.compress``, which keeps rows contiguous).
     """
     if 2 * np.count_nonzero(changed) > len(changed):
-        return solve_normal_equations(values, valid, directions)
+        refit, refit_solved = solve_normal_equations(values, keep, directions)
+        # The refit is exactly zero where undetermined, so the previous estimate stays
+        # there by arithmetic: numpy's masked copy (``np.copyto(..., where=)``) of the
+        # same selection is ten times slower.
+        scaled *= ~refit_solved
+        scaled += refit
+        used &= ~refit_solved
+        used |= keep & refit_solved
+        solved |= refit_solved
+        return
+    index = np.flatnonzero(changed)
     lights = directions if directions.ndim == 2 else np.compress(changed, directions, axis=-1)
     part, part_solved = solve_normal_equations(np.compress(changed, values, axis=1),
-                                               np.compress(changed, valid, axis=1), lights)
-    scaled = np.zeros((3, len(changed)), dtype=part.dtype)
-    scaled[:, changed] = part
-    solved = np.zeros(len(changed), dtype=bool)
-    solved[changed] = part_solved
-    return scaled, solved
+                                               np.compress(changed, keep, axis=1), lights)
+    taken = index[part_solved]
+    scaled[:, taken] = np.compress(part_solved, part, axis=1)
+    used[:, taken] = keep[:, taken]
+    solved[taken] = True
 
 
 def plain_least_squares(intensities: np.ndarray, directions: np.ndarray) -> PixelSolution:

@@ -207,8 +207,10 @@ def normal_map(solution: PixelSolution, mask: np.ndarray) -> np.ndarray:
     (OpenCV's Telea method), so the side keeps sloping. Confidence stays 0 there.
     """
     normals = np.zeros(mask.shape + (3,), dtype=np.float32)
-    # Rows by flat index: half the time of ``normals[mask] = ...``.
-    normals.reshape(-1, 3)[np.flatnonzero(mask)] = solution.normals
+    # Each pixel's three floats as one 12-byte item, by flat index: half the time of
+    # indexing rows of floats, a quarter of ``normals[mask] = ...``.
+    pixel = np.dtype((np.void, normals.itemsize * 3))
+    normals.reshape(-1).view(pixel)[np.flatnonzero(mask)] = np.ascontiguousarray(solution.normals, dtype=np.float32).view(pixel)[:, 0]
     unsolved = np.zeros(mask.shape, dtype=bool)
     unsolved[mask] = ~solution.solved
     if not unsolved.any():
@@ -413,6 +415,10 @@ def _reconstruct(
     clock = time.perf_counter()
     samples = make_samples(lit, saturated, ambient_frame, mask, x, y)
     del lit, saturated  # the samples hold all the pipeline needs of them from here on
+    # Its own stage: the masked gather serves any solve (the bench's plain least squares
+    # takes its samples the same way, outside its timing).
+    timings["samples"] = time.perf_counter() - clock
+    clock = time.perf_counter()
     solution = solve_at_heights(samples, lights, heights, settings.rejection())
     normals = normal_map(solution, mask)
     timings["normals"] = time.perf_counter() - clock
