@@ -106,3 +106,15 @@ def test_unknown_method():
     normals, _, mask = sphere_cap()
     with pytest.raises(ValueError, match="unknown integration method"):
         integrate_normals(normals, mask, method="magic")
+
+
+def test_the_median_level_shifts_the_same_depth_to_median_zero():
+    normals, _, mask = wavy_on_an_l_shaped_mask()
+    by_mean = integrate_normals(normals, mask, pixel_pitch=PITCH)
+    by_median = integrate_normals(normals, mask, pixel_pitch=PITCH, level="median")
+    assert abs(np.median(by_median[mask])) < 1e-9
+    shift = by_mean[mask] - by_median[mask]
+    assert np.ptp(shift) < 1e-9 and abs(shift[0]) > 1e-4  # one constant, and not zero here
+    assert np.isnan(by_median[~mask]).all()
+    with pytest.raises(ValueError, match="unknown depth level"):
+        integrate_normals(normals, mask, level="mode")

@@ -102,13 +102,17 @@ class MaskedGrid:
         np.copyto(out[:rows, :cols], window, where=self.mask[:rows, :cols])
         return out
 
-    def uncrop(self, values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-        """``values`` on the padded rectangle back into an (H, W) image, NaN off the mask."""
-        out = np.full(shape, np.nan)
+    def uncrop(self, values: np.ndarray, out: np.ndarray, offset: float = 0.0) -> np.ndarray:
+        """``values - offset`` on the padded rectangle written into the (H, W) image ``out``
+        on the mask (the rest of ``out`` is left as it is); returns ``out``."""
         window = out[self.rows, self.cols]
         rows, cols = window.shape
-        np.copyto(window, values[:rows, :cols], where=self.mask[:rows, :cols])
+        np.subtract(values[:rows, :cols], offset, out=window, where=self.mask[:rows, :cols], dtype=np.float64)
         return out
+
+    def median(self, image: np.ndarray) -> float:
+        """Median over the mask of a padded-rectangle image."""
+        return float(np.median(image[self.mask]))
 
     @functools.cached_property
     def degree(self) -> np.ndarray:
@@ -241,6 +245,8 @@ def masked_system(grid: MaskedGrid, rhs: np.ndarray):
 
 
 INTEGRATION_METHODS = ("dct-pcg", "preview", "multigrid", "direct")
+# Which statistic of the depth over the mask comes out zero.
+DEPTH_LEVELS = ("mean", "median")
 PREVIEW_ITERATIONS = 3
 # Masks larger than this start CG from the solution on a grid COARSE_FACTOR times coarser.
 COARSE_START_PIXELS = 50_000
@@ -275,6 +281,46 @@ def block_mean_gradients(p: np.ndarray, q: np.ndarray, mask: np.ndarray,
     return block_sum(p) * inverse, block_sum(q) * inverse, count > 0
 
 
+def _right_side(grid: MaskedGrid, p: np.ndarray, q: np.ndarray, pixel_pitch: float) -> np.ndarray:
+    """``D^T g`` on ``grid``'s padded rectangle for gradients ``p, q`` on the mask's frame."""
+    return grid.divergence(grid.crop(p.astype(FLOAT, copy=False)), grid.crop(q.astype(FLOAT, copy=False)), pixel_pitch)
+
+
+def _dct_solution(grid: MaskedGrid, p: np.ndarray, q: np.ndarray, mask: np.ndarray, *, pixel_pitch: float,
+                  method: str, depth_tolerance: float | None, start: np.ndarray | None) -> np.ndarray:
+    """Preconditioned CG's depth on ``grid``'s padded rectangle (float32, zero off the mask,
+    any constant), from ``start`` or, without one, from the coarse problem's solution."""
+    rhs = _right_side(grid, p, q, pixel_pitch)
+    if start is None:
+        large = np.count_nonzero(mask) > COARSE_START_PIXELS
+        start = _coarse_start(grid, p, q, mask, pixel_pitch, method) if large else np.zeros_like(rhs)
+    tolerance = DEPTH_TOLERANCE_PITCHES * pixel_pitch if depth_tolerance is None else depth_tolerance
+    solution, _ = _conjugate_gradients(
+        grid, rhs, start, RectanglePoisson(grid).apply,
+        depth_tolerance=0.0 if method == "preview" else tolerance,
+        max_iterations=PREVIEW_ITERATIONS if method == "preview" else 100,
+    )
+    return solution
+
+
+def _coarse_start(grid: MaskedGrid, p: np.ndarray, q: np.ndarray, mask: np.ndarray, pixel_pitch: float,
+                  method: str) -> np.ndarray:
+    """The problem solved on blocks of ``COARSE_FACTOR`` pixels, each block's depth given
+    to its pixels on ``grid``'s padded rectangle (zero off the mask), in single precision."""
+    coarse_p, coarse_q, coarse_mask = block_mean_gradients(p, q, mask, COARSE_FACTOR)
+    coarse_grid = MaskedGrid.around(coarse_mask)
+    coarse = _dct_solution(coarse_grid, coarse_p, coarse_q, coarse_mask, pixel_pitch=pixel_pitch * COARSE_FACTOR,
+                           method=method, depth_tolerance=None, start=None)
+    # Padded row i is the mask's row rows.start + i, in block (rows.start + i) // factor;
+    # every pixel of the mask has its block in the coarse mask, the rest is zeroed.
+    height, width = grid.mask.shape
+    rows = (grid.rows.start + np.arange(height)) // COARSE_FACTOR - coarse_grid.rows.start
+    cols = (grid.cols.start + np.arange(width)) // COARSE_FACTOR - coarse_grid.cols.start
+    start = coarse.take(np.clip(rows, 0, coarse.shape[0] - 1), axis=0).take(np.clip(cols, 0, coarse.shape[1] - 1), axis=1)
+    start *= grid.mask
+    return start
+
+
 def integrate_gradients(
     p: np.ndarray,
     q: np.ndarray,
@@ -284,38 +330,33 @@ def integrate_gradients(
     method: str = "dct-pcg",
     depth_tolerance: float | None = None,
     initial: np.ndarray | None = None,
+    level: str = "mean",
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Depth ``(H, W)`` float64 from gradients ``p = dz/dx``, ``q = dz/dy`` on ``mask``.
 
-    Mean zero, NaN off the mask; the parameters are those of ``integrate_normals``. Masks
+    NaN off the mask; the parameters are those of ``integrate_normals``, and ``out``, if
+    given, an (H, W) float64 image to write the mask's depths into and return. Masks
     over ``COARSE_START_PIXELS`` without an ``initial`` guess start from the same problem
     on blocks of ``COARSE_FACTOR`` pixels (the smooth part of the error, which the
     rectangle's preconditioner leaves near the silhouette, is then mostly gone).
     """
     if method not in INTEGRATION_METHODS:
         raise ValueError(f"unknown integration method {method!r}; choose one of {INTEGRATION_METHODS}")
+    if level not in DEPTH_LEVELS:
+        raise ValueError(f"unknown depth level {level!r}; choose one of {DEPTH_LEVELS}")
     mask = np.asarray(mask, dtype=bool)
     if mask.sum() < 2:
         raise BadInput("the mask has fewer than 2 pixels: nothing to integrate")
-    grid = MaskedGrid.around(mask)
-    rhs = grid.divergence(grid.crop(p.astype(np.float32, copy=False)), grid.crop(q.astype(np.float32, copy=False)),
-                          pixel_pitch)
     if method in ("dct-pcg", "preview"):
-        if initial is None and mask.sum() > COARSE_START_PIXELS:
-            coarse = integrate_gradients(*block_mean_gradients(p, q, mask, COARSE_FACTOR),
-                                         pixel_pitch=pixel_pitch * COARSE_FACTOR, method=method)
-            initial = np.repeat(np.repeat(coarse, COARSE_FACTOR, axis=0), COARSE_FACTOR, axis=1)[: mask.shape[0],
-                                                                                                : mask.shape[1]]
-        start = np.zeros(grid.mask.shape, dtype=FLOAT) if initial is None else grid.crop(initial)
-        tolerance = DEPTH_TOLERANCE_PITCHES * pixel_pitch if depth_tolerance is None else depth_tolerance
-        solution, _ = _conjugate_gradients(
-            grid, rhs, start, RectanglePoisson(grid).apply,
-            depth_tolerance=0.0 if method == "preview" else tolerance,
-            max_iterations=PREVIEW_ITERATIONS if method == "preview" else 100,
-        )
-        depth = grid.uncrop(solution, mask.shape)
-        depth -= grid.mean(solution)  # in double precision, after the single-precision solve
-        return depth
+        grid = MaskedGrid.around(mask)
+        solution = _dct_solution(grid, p, q, mask, pixel_pitch=pixel_pitch, method=method,
+                                 depth_tolerance=depth_tolerance, start=None if initial is None else grid.crop(initial))
+        out = np.full(mask.shape, np.nan) if out is None else out
+        # The level in double precision, after the single-precision solve.
+        return grid.uncrop(solution, out, grid.mean(solution) if level == "mean" else grid.median(solution))
+    grid = MaskedGrid.around(mask)
+    rhs = _right_side(grid, p, q, pixel_pitch)
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
@@ -330,8 +371,9 @@ def integrate_gradients(
         hierarchy = pyamg.ruge_stuben_solver(matrix, max_coarse=500)
         values = hierarchy.solve(vector, tol=REFERENCE_TOLERANCE, accel="cg", maxiter=200)
     solution = np.zeros(grid.mask.shape)
-    solution[grid.mask] = values - values.mean()
-    return grid.uncrop(solution, mask.shape)
+    solution[grid.mask] = values
+    out = np.full(mask.shape, np.nan) if out is None else out
+    return grid.uncrop(solution, out, values.mean() if level == "mean" else np.median(values))
 
 
 def integrate_normals(
@@ -342,8 +384,9 @@ def integrate_normals(
     method: str = "dct-pcg",
     depth_tolerance: float | None = None,
     initial: np.ndarray | None = None,
+    level: str = "mean",
 ) -> np.ndarray:
-    """Depth ``(H, W)`` float64 from normals on ``mask``, mean zero, NaN off the mask.
+    """Depth ``(H, W)`` float64 from normals on ``mask``, NaN off the mask.
 
     Parameters
     ----------
@@ -362,6 +405,9 @@ def integrate_normals(
         default ``DEPTH_TOLERANCE_PITCHES`` pixel pitches.
     initial : (H, W) float, optional
         A guess of the depth on the mask (any constant offset), for CG to start from.
+    level : {"mean", "median"}
+        The depth's mean or its median over the mask is zero (the median taken here, on
+        the solve's single-precision rectangle, costs a third of one over the image).
     """
     mask = np.asarray(mask, dtype=bool)
     if not mask.any():
@@ -372,8 +418,8 @@ def integrate_normals(
     # are read through the mask, so no NaN-free copy of the normals is needed.
     p, q = gradients_from_normals(normals[rows, cols])
     depth = np.full(mask.shape, np.nan)
-    depth[rows, cols] = integrate_gradients(
+    integrate_gradients(
         p, q, mask[rows, cols], pixel_pitch=pixel_pitch, method=method, depth_tolerance=depth_tolerance,
-        initial=None if initial is None else initial[rows, cols],
+        initial=None if initial is None else initial[rows, cols], level=level, out=depth[rows, cols],
     )
     return depth

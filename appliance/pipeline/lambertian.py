@@ -302,6 +302,15 @@ def _rms_residual(intensities: np.ndarray, predicted: np.ndarray, valid: np.ndar
     return np.sqrt(squared / np.maximum(counts(valid), 1))
 
 
+@functools.lru_cache(maxsize=16)
+def _half_vectors(direction_bytes: bytes, dtype: str, count: int) -> np.ndarray:
+    """Unit half vectors ``(K, 3)`` between K shared lights and the view axis, made in
+    double precision and given in the lights' dtype (worked out once per light set)."""
+    half = np.frombuffer(direction_bytes, dtype=dtype).reshape(count, 3).astype(np.float64) + (0.0, 0.0, 1.0)
+    half /= np.linalg.norm(half, axis=1, keepdims=True)
+    return half.astype(dtype)
+
+
 def specular_cone(
     scaled_normals: np.ndarray, directions: np.ndarray, cone_deg: float, *, shading: np.ndarray | None = None
 ) -> np.ndarray:
@@ -317,10 +326,9 @@ def specular_cone(
     length = np.sqrt(np.einsum("jn,jn->n", scaled_normals, scaled_normals))
     if directions.ndim == 2:
         # Shared lights: their unit half vectors once, one product with b, one comparison.
-        half = directions.astype(np.float64) + (0.0, 0.0, 1.0)
-        half /= np.linalg.norm(half, axis=1, keepdims=True)
+        half = _half_vectors(directions.tobytes(), directions.dtype.str, len(directions))
         cosine = np.asarray(np.cos(np.radians(cone_deg)), dtype=length.dtype)
-        return half.astype(directions.dtype) @ scaled_normals > cosine * length
+        return half @ scaled_normals > cosine * length
     if shading is None:
         shading = _shading(scaled_normals, directions)
     lz = directions[2]

@@ -424,14 +424,14 @@ def _reconstruct(
     timings["normals"] = time.perf_counter() - clock
     clock = time.perf_counter()
     # Under near lights the coarse depth is a start close to the answer.
-    depth = integrate_normals(normals, mask, pixel_pitch=pitch, method=settings.integration, initial=smooth_depth)
+    depth = integrate_normals(normals, mask, pixel_pitch=pitch, method=settings.integration, initial=smooth_depth,
+                              level="mean" if heights is not None else "median")
     # The constant: that of the near-light depth where there is one, else the nominal
     # height (in mm, so only where depth is in mm; depth in pixels keeps median zero).
     if heights is not None:
         depth += float(np.mean(heights - depth[mask]))
-    else:
-        nominal = settings.nominal_height_mm if pixel_pitch_mm is not None else 0.0
-        depth += nominal - float(np.median(depth[mask]))
+    elif pixel_pitch_mm is not None and settings.nominal_height_mm:
+        depth += settings.nominal_height_mm
     timings["integration"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
