@@ -164,11 +164,13 @@ def test_metrics_count_captures_by_outcome(service, finished_capture):
 
 
 def test_exposure_override_is_used_for_that_capture(service):
-    response = service.post("/v1/captures", json={"exposure_us": 5000, "leds": [1, 3, 5]})
+    # Shorter than the configured 4000 us: a longer one brings the simulated finger to the
+    # edge of capture.checks' saturation limit, where any change of its ridges tips it over.
+    response = service.post("/v1/captures", json={"exposure_us": 3000, "leds": [1, 3, 5]})
     assert response.status_code == 202, response.text
     record = wait_for_job(service, response.headers["location"])
     assert record["state"] == "succeeded", record
-    assert record["figures"]["exposure_us"] == pytest.approx(5000)
+    assert record["figures"]["exposure_us"] == pytest.approx(3000)
     bad = service.post("/v1/captures", json={"exposure_us": -5})
     assert bad.status_code in (400, 422) and bad.headers["content-type"] == "application/problem+json"
 

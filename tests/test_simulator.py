@@ -4,12 +4,14 @@ import dataclasses
 
 import cv2
 import numpy as np
+import pytest
 
 from appliance.config import AppConfig, SceneConfig
 from appliance.hardware.simulated import SimulatedWorld
+from appliance.interchange import nbis_engine
 from appliance.pipeline.quality import block_figures
 from appliance.simulation.finger import ROLLED_EDGE_FADE_MM, finger_pattern, make_finger, truth_print
-from appliance.simulation.ridge_pattern import RidgePattern
+from appliance.simulation.ridge_pattern import RidgePattern, orientation_field, singular_bends
 from appliance.simulation.render import Led, cast_shadow, incident_light, surface_points_mm
 from tests.conftest import deep_merge, SMALL_RIG, render_stack
 
@@ -111,6 +113,45 @@ def test_each_finger_id_has_its_own_pattern_and_the_truth_print_ignores_the_pose
     assert (a.image[~a.mask] == 255).all() and np.median(a.image[a.mask]) < 200
     width_mm = a.mask.sum(axis=1).max() * a.pitch_mm
     assert 17.0 < width_mm < 22.0
+
+
+def winding(theta: np.ndarray) -> float:
+    """How far an orientation (radians, modulo pi) turns round a closed loop of samples."""
+    steps = np.diff(np.append(theta, theta[0]))
+    return float(np.sum((steps + np.pi / 2) % np.pi - np.pi / 2))
+
+
+def test_each_singular_point_is_bent_its_own_way_and_keeps_its_index():
+    # Zero-pole alone gives every core the same field up to a turn, and so the same cluster
+    # of minutiae, which Bozorth3 then matches across fingers; bends make each core its own.
+    core, delta = np.array([[0.0, 1.0]]), np.array([[5.0, -4.0]])
+    angles = np.linspace(-np.pi, np.pi, 720, endpoint=False)
+    ring = 0.8 * np.exp(1j * angles)
+    fields = []
+    for seed in (1, 2):
+        bends = singular_bends(2, np.random.default_rng(seed))
+        assert np.all(np.diff(bends, axis=1) > 0) and np.allclose(bends[:, [0, -1]], [-np.pi, np.pi])
+        around_core = orientation_field(ring.real, 1.0 + ring.imag, "left_loop", core, delta, bends)
+        around_delta = orientation_field(5.0 + ring.real, -4.0 + ring.imag, "left_loop", core, delta, bends)
+        assert winding(around_core) == pytest.approx(np.pi, abs=1e-6)  # a core stays +1/2
+        assert winding(around_delta) == pytest.approx(-np.pi, abs=1e-6)  # a delta -1/2
+        fields.append(around_core)
+    plain = orientation_field(ring.real, 1.0 + ring.imag, "left_loop", core, delta)
+    off = [np.degrees(np.abs((field - plain + np.pi / 2) % np.pi - np.pi / 2)) for field in fields]
+    assert min(o.max() for o in off) > 10.0  # each bent well away from zero-pole...
+    between = np.degrees(np.abs((fields[0] - fields[1] + np.pi / 2) % np.pi - np.pi / 2))
+    assert between.max() > 10.0  # ...and differently
+
+
+@pytest.mark.skipif(not nbis_engine.AVAILABLE, reason="NIST's tools ship for x86-64 only")
+def test_two_left_loops_truth_prints_do_not_match_each_other():
+    # Fingers 6 and 17 scored 47 against each other (above Bozorth3's ~40 for a match)
+    # while every core grew the same cluster of minutiae.
+    six, seventeen = (nbis_engine.minutiae(truth_print(SceneConfig(finger_id=f)).image) for f in (6, 17))
+    assert finger_pattern(SceneConfig(finger_id=6)).pattern_class == "left_loop"
+    assert finger_pattern(SceneConfig(finger_id=17)).pattern_class == "left_loop"
+    assert nbis_engine.bozorth3(six, seventeen) < 30
+    assert nbis_engine.bozorth3(six, six) > 200
 
 
 def test_the_pose_moves_and_turns_the_finger():

@@ -4,9 +4,10 @@ A pattern lives in the skin's own arc-length coordinates ``(u, v)`` in mm: ``u``
 the finger (around its circumference, positive towards the camera's +x at rest), ``v``
 along it (positive towards the tip). It is grown the way SFinGe grows one: an orientation
 field from the class's singular points (Sherlock and Monro's zero-pole model: +1/2 at a
-core, -1/2 at a delta), a smooth ridge-period field, and a few rounds of space-variant
-Gabor filtering that turn sparse noise into ridges. Where growing ridges from different
-seeds meet they end or fork, so ridge endings and bifurcations appear on their own.
+core, -1/2 at a delta, each point's angle bent as in Vizcaya and Gerhardt's model), a
+smooth ridge-period field, and a few rounds of space-variant Gabor filtering that turn
+sparse noise into ridges. Where growing ridges from different seeds meet they end or
+fork, so ridge endings and bifurcations appear on their own.
 
 The filtering runs in the Fourier domain: every round transforms the image once, applies
 one transfer function per (orientation, period) bin and blends each pixel's two nearest
@@ -44,6 +45,16 @@ SLANT_SD_RAD = np.radians(15.0)
 ORIENTATION_WANDER_RAD = np.radians(10.0)
 PERIOD_SPREAD = 0.25
 ARCH_HUMP_V_MM = 1.0
+# The zero-pole model alone gives every core the same field up to a turn (ridges on confocal
+# parabolas, whose widening legs make the growth insert ridges in the same cluster of
+# minutiae next to every core), and a matcher that ignores rotation and translation finds
+# that cluster in every other finger of the class. Real singular regions differ from finger
+# to finger: Vizcaya and Gerhardt's model (the one SFinGe grows its patterns from) bends
+# each singular point's angle through a monotonic piecewise-linear map. Here each point's
+# map strays from the identity by BEND_SD_RAD at BEND_KNOTS equally spaced angles.
+BEND_KNOTS = 8
+BEND_SD_RAD = np.radians(20.0)
+BEND_ANGLES = np.linspace(-np.pi, np.pi, BEND_KNOTS + 1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,6 +176,9 @@ def make_pattern(
     u = -U_HALF_MM + np.arange(int(round(2 * U_HALF_MM / GRID_PITCH_MM)) + 1) * GRID_PITCH_MM
     v = V_RANGE_MM[1] - np.arange(int(round((V_RANGE_MM[1] - V_RANGE_MM[0]) / GRID_PITCH_MM)) + 1) * GRID_PITCH_MM
     cores, deltas = singular_points(name, rng)
+    # From a stream of their own, so that the rest of a finger (seeds, slant, periods) is
+    # drawn as before.
+    bends = singular_bends(len(cores) + len(deltas), np.random.default_rng([identity, 13]))
     # Real patterns are slanted on the finger and bent away from the zero-pole ideal; the
     # pattern is drawn in a frame turned by ``slant`` about its centre, and its ridge
     # directions wander by up to ``ORIENTATION_WANDER_RAD`` over a few millimetres.
@@ -179,7 +193,7 @@ def make_pattern(
 
     def theta_at(uu: np.ndarray, vv: np.ndarray) -> np.ndarray:
         unturned = centre + (uu + 1j * vv - centre) / turn
-        theta = orientation_field(unturned.real, unturned.imag, name, cores, deltas) + slant
+        theta = orientation_field(unturned.real, unturned.imag, name, cores, deltas, bends) + slant
         return np.mod(theta + ORIENTATION_WANDER_RAD * (2.0 * wander(uu, vv) - 1.0), np.pi)
 
     def period_at(uu: np.ndarray, vv: np.ndarray) -> np.ndarray:
@@ -248,25 +262,47 @@ def singular_points(name: str, rng: np.random.Generator) -> tuple[np.ndarray, np
     return cores, deltas
 
 
+def singular_bends(count: int, rng: np.random.Generator) -> np.ndarray:
+    """The angle maps of ``count`` singular points: ``(count, BEND_KNOTS + 1)`` values at
+    ``BEND_ANGLES``, from -pi to pi and increasing (a map that folded back would add
+    singular points), each interior knot off the identity by about ``BEND_SD_RAD``."""
+    bends = np.empty((count, BEND_KNOTS + 1))
+    least_step = 0.2 * (BEND_ANGLES[1] - BEND_ANGLES[0])
+    for bend in bends:
+        while True:
+            bend[:] = BEND_ANGLES
+            bend[1:-1] += rng.normal(0.0, BEND_SD_RAD, BEND_KNOTS - 1)
+            if np.all(np.diff(bend) > least_step):
+                break
+    return bends
+
+
 def orientation_field(
-    u: np.ndarray, v: np.ndarray, name: str, cores: np.ndarray, deltas: np.ndarray
+    u: np.ndarray, v: np.ndarray, name: str, cores: np.ndarray, deltas: np.ndarray, bends: np.ndarray | None = None
 ) -> np.ndarray:
     """Ridge direction (radians from the +u axis, in [0, pi)) at every ``(u, v)``.
 
     Zero-pole model: half the sum of the arguments to the cores minus half the sum to the
-    deltas. An arch has none; its ridges rise over a bump instead.
+    deltas, each argument first bent by its singular point's row of ``bends`` (cores,
+    then deltas; see ``singular_bends``) when given. An arch has none; its ridges rise over
+    a bump instead.
     """
     z = u + 1j * v
     if name == "arch":
         # Ridges v = c + a exp(-u^2 / w^2), highest (a = 2 mm) mid-finger.
         rise, width = 3.5 * np.exp(-(((v - ARCH_HUMP_V_MM) / 7.0) ** 2)), 6.0
         theta = np.arctan(-2.0 * rise * u / width**2 * np.exp(-((u / width) ** 2)))
-    else:
-        theta = np.zeros(u.shape)
-        for core in cores:
-            theta += 0.5 * np.angle(z - complex(*core))
-        for delta in deltas:
-            theta -= 0.5 * np.angle(z - complex(*delta))
+        return np.mod(theta, np.pi)
+
+    def argument(point: np.ndarray, index: int) -> np.ndarray:
+        angle = np.angle(z - complex(*point))
+        return angle if bends is None else np.interp(angle, BEND_ANGLES, bends[index])
+
+    theta = np.zeros(u.shape)
+    for index, core in enumerate(cores):
+        theta += 0.5 * argument(core, index)
+    for index, delta in enumerate(deltas, start=len(cores)):
+        theta -= 0.5 * argument(delta, index)
     return np.mod(theta, np.pi)
 
 
