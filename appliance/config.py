@@ -583,9 +583,10 @@ def find_config(explicit: str | os.PathLike[str] | None = None) -> Path | None:
     return None
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
+class _UniqueKeyLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
     """YAML's safe loader, except that a key given twice in one mapping is an error: the
-    later value silently winning hides a typo or a bad merge."""
+    later value silently winning hides a typo or a bad merge. libyaml's parser where PyYAML
+    has it: the pure-Python one took 0.1 s of every command's start on the packaged file."""
 
 
 def _mapping_without_duplicates(loader: _UniqueKeyLoader, node: yaml.MappingNode) -> dict[Any, Any]:

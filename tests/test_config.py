@@ -104,3 +104,11 @@ def test_ring_positions_are_at_configured_elevation():
     elevation = np.degrees(np.arcsin(positions[:, 2] / np.linalg.norm(positions, axis=1)))
     np.testing.assert_allclose(elevation, 45.0)
     np.testing.assert_allclose(np.linalg.norm(positions, axis=1), 35.0)
+
+
+def test_the_configuration_is_parsed_by_libyaml_where_pyyaml_has_it():
+    # The pure-Python parser spent 0.1 s of every command's start on the packaged file.
+    from appliance.config import _UniqueKeyLoader
+
+    expected = yaml.CSafeLoader if yaml.__with_libyaml__ else yaml.SafeLoader
+    assert issubclass(_UniqueKeyLoader, expected)
