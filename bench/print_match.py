@@ -5,6 +5,8 @@ Run from the repository root::
     python -m bench.print_match                         # 20 fingers at 0.3 and 1.3 MP
     python -m bench.print_match --fingers 5 --sizes 0.3 # quicker
     python -m bench.print_match --surface truth         # unroll the true surface: geometry alone
+    python -m bench.print_match --fingers 20 --truths-only  # the truth prints against each other
+    python -m bench.print_match --ids 6,17 --sizes 1.3  # chosen fingers (impostors among them only)
 
 Every finger has its own identity (ridge pattern) and pose (roll, pitch, position and
 height, drawn from its id). Each is rendered at each size on the default rig (near LEDs,
@@ -79,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", default="0.3,1.3", help="comma-separated megapixel sizes: 0.3, 1.3, 5")
     parser.add_argument("--surface", choices=("reconstructed", "truth"), default="reconstructed",
                         help="print the reconstruction (default) or the simulator's true surface")
+    parser.add_argument("--ids", help="comma-separated finger ids to run instead of 1..--fingers (e.g. 6,17,8,19)")
+    parser.add_argument("--truths-only", action="store_true",
+                        help="only the truth prints against each other (no rendering): the simulator's own impostors")
     parser.add_argument("--per-finger", action="store_true", help="also print one row per finger and size")
     parser.add_argument("--figure", metavar="PNG", help="write finger 1's print (largest size) beside its truth print")
     args = parser.parse_args(argv)
@@ -91,8 +96,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sizes must be among {', '.join(SIZES)} and --fingers at least 2", file=sys.stderr)
         return 2
     started = time.perf_counter()
-    ids = list(range(1, args.fingers + 1))
+    ids = [int(part) for part in args.ids.split(",")] if args.ids else list(range(1, args.fingers + 1))
     truths, truth_minutiae, rows = {}, {}, []
+    if args.truths_only:
+        for finger_id in ids:
+            truths[finger_id] = SimulatedWorld.from_config(AppConfig(simulator={"finger_id": finger_id})).truth_print()
+            truth_minutiae[finger_id] = nbis_engine.minutiae(truths[finger_id].image)
+        print_truth_impostors(truth_minutiae, per_pair=args.per_finger)
+        return 0
     for size in sizes:
         for finger_id in ids:
             image, figures, world = capture_print(finger_id, size, args.surface)
@@ -104,8 +115,23 @@ def main(argv: list[str] | None = None) -> int:
                 cv2.imwrite(args.figure, side_by_side(image, truths[finger_id]), [cv2.IMWRITE_PNG_COMPRESSION, 9])
             print(f"done: finger {finger_id} ({world.surface.pattern.pattern_class}) at {size} MP", file=sys.stderr)
     print_tables(rows, sizes, per_finger=args.per_finger, fingers=len(ids))
+    print_truth_impostors(truth_minutiae, per_pair=False)
     print(f"\n{len(rows)} prints in {time.perf_counter() - started:.0f} s")
     return 0
+
+
+def print_truth_impostors(truth_minutiae: dict, *, per_pair: bool) -> None:
+    """Bozorth3 between the truth prints of different fingers: what the simulator's own
+    identities score as impostors, before any capture (real fingers rarely reach 40)."""
+    pairs = {(a, b): nbis_engine.bozorth3(truth_minutiae[a], truth_minutiae[b])
+             for a in truth_minutiae for b in truth_minutiae if a < b}
+    if per_pair:
+        for (a, b), value in sorted(pairs.items(), key=lambda item: -item[1]):
+            print(f"truth {a:>3} against truth {b:>3}: {value}")
+    scores = list(pairs.values())
+    if scores:
+        print(f"\nTruth prints against each other ({len(scores)} pairs): max {max(scores)}, "
+              f"median {statistics.median(scores):.0f}, above 40: {sum(v > 40 for v in scores)}")
 
 
 def side_by_side(image: np.ndarray, truth) -> np.ndarray:
