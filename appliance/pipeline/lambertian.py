@@ -82,14 +82,14 @@ class PixelSolution:
                    np.concatenate([part.solved for part in parts]),
                    np.concatenate([part.residual for part in parts]))
 
-    # Worked out once (the pipeline reads each several times), frozen as the fields are.
+    # Worked out once (the pipeline reads it three times), frozen as the fields are.
     @functools.cached_property
     def albedo(self) -> np.ndarray:
         x, y, z = (self.scaled_normals[:, axis] for axis in range(3))
         # Column by column: twice as fast as an einsum over the rows' three values.
         return np.sqrt(x * x + y * y + z * z)
 
-    @functools.cached_property
+    @property
     def normals(self) -> np.ndarray:
         """Unit normals ``(N, 3)``, zero where unsolved (``0 / tiny``: no masked copies)."""
         rho = self.albedo
