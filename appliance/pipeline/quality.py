@@ -11,6 +11,9 @@ import dataclasses
 
 import cv2
 import numpy as np
+from scipy import fft
+
+from appliance.pipeline.integrate import FFT_WORKERS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,6 +34,10 @@ class BlockFigures:
     usable: np.ndarray
 
 
+# Blocks whose spectra are taken in one batched transform (bounds the batch's memory).
+SPECTRUM_BATCH = 32
+
+
 def block_figures(
     image: np.ndarray,
     mask: np.ndarray,
@@ -48,66 +55,85 @@ def block_figures(
     zero-padded fourfold and refined by a parabola through the peak and its radial
     neighbours, so the period is read to a small fraction of a bin.
     """
-    grey = image.astype(np.float64)
-    gx = cv2.Sobel(grey, cv2.CV_64F, 1, 0, ksize=3)
-    gy = cv2.Sobel(grey, cv2.CV_64F, 0, 1, ksize=3)
-    window = np.outer(np.hanning(block_px), np.hanning(block_px))
-    padded = block_px * 4
-    radius = np.hypot(np.fft.fftfreq(padded)[:, None], np.fft.rfftfreq(padded)[None, :])
-    # Ridges closer than 3 pixels or further than a quarter of the block are not ridges.
-    band = (radius > 4.0 / block_px) & (radius < 1.0 / 3.0)
+    grey = image.astype(np.float32)
     if centres_px is None:
         step = block_px // 2
-        corners = [(top, left) for top in range(0, image.shape[0] - block_px + 1, step)
-                   for left in range(0, image.shape[1] - block_px + 1, step)]
+        tops, lefts = np.meshgrid(np.arange(0, image.shape[0] - block_px + 1, step),
+                                  np.arange(0, image.shape[1] - block_px + 1, step), indexing="ij")
+        corners = np.stack([tops.ravel(), lefts.ravel()], axis=1)
     else:
-        corners = [(int(r) - block_px // 2, int(c) - block_px // 2) for r, c in np.asarray(centres_px).reshape(-1, 2)]
-    centres, periods, coherences, contrasts = [], [], [], []
-    for top, left in corners:
-        if top < 0 or left < 0 or top + block_px > image.shape[0] or left + block_px > image.shape[1]:
-            continue
-        window_mask = mask[top : top + block_px, left : left + block_px]
-        if window_mask.mean() < min_coverage:
-            continue
-        block = grey[top : top + block_px, left : left + block_px]
-        spectrum = np.abs(np.fft.rfft2((block - block.mean()) * window, s=(padded, padded))) ** 2
-        periods.append(pitch_mm / _peak_radius(np.where(band, spectrum, 0.0), radius))
-        jxx = float((gx[top : top + block_px, left : left + block_px] ** 2).sum())
-        jyy = float((gy[top : top + block_px, left : left + block_px] ** 2).sum())
-        jxy = float((gx[top : top + block_px, left : left + block_px] * gy[top : top + block_px, left : left + block_px]).sum())
-        coherences.append(np.hypot(jxx - jyy, 2 * jxy) / max(jxx + jyy, 1e-12))
-        low, high = np.percentile(block, [25, 75])
-        contrasts.append((high - low) / max(high + low, 1e-12))
-        centres.append((top + block_px // 2, left + block_px // 2))
-    coherence = np.array(coherences)
+        corners = np.asarray(centres_px, dtype=int).reshape(-1, 2) - block_px // 2
+    inside = ((corners >= 0).all(axis=1) & (corners[:, 0] + block_px <= image.shape[0])
+              & (corners[:, 1] + block_px <= image.shape[1]))
+    corners = corners[inside]
+    covered = cv2.integral(mask.astype(np.uint8))
+    tops, lefts = corners[:, 0], corners[:, 1]
+    on_mask = (covered[tops + block_px, lefts + block_px] - covered[tops, lefts + block_px]
+               - covered[tops + block_px, lefts] + covered[tops, lefts])
+    tops, lefts = tops[on_mask >= min_coverage * block_px**2], lefts[on_mask >= min_coverage * block_px**2]
+    offsets = np.arange(block_px)
+    take = np.s_[(tops[:, None] + offsets)[:, :, None], (lefts[:, None] + offsets)[:, None, :]]
+    blocks = grey[take]  # (B, block_px, block_px)
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)[take].astype(np.float64)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)[take].astype(np.float64)
+    jxx, jyy, jxy = ((a * b).sum(axis=(1, 2)) for a, b in ((gx, gx), (gy, gy), (gx, gy)))
+    coherence = np.hypot(jxx - jyy, 2 * jxy) / np.maximum(jxx + jyy, 1e-12)
+    low, high = _quartiles(blocks.reshape(len(blocks), -1))
     return BlockFigures(
-        centres_px=np.array(centres, dtype=int).reshape(-1, 2),
-        period_mm=np.array(periods),
+        centres_px=np.stack([tops, lefts], axis=1).reshape(-1, 2) + block_px // 2,
+        period_mm=pitch_mm / _peak_radii(blocks, block_px),
         coherence=coherence,
-        contrast=np.array(contrasts),
+        contrast=(high - low) / np.maximum(high + low, 1e-12),
         usable=coherence >= min_coherence,
     )
 
 
-def _peak_radius(spectrum: np.ndarray, radius: np.ndarray) -> float:
-    """Radial frequency of the spectral peak, refined by a parabola along the radius."""
-    row, col = np.unravel_index(np.argmax(spectrum), spectrum.shape)
-    peak_radius = radius[row, col]
-    if peak_radius == 0:
-        return 1.0
-    # Neighbours one padded bin further in and out along the peak's direction.
-    step = 1.0 / spectrum.shape[0]
-    unit = np.array([np.fft.fftfreq(spectrum.shape[0])[row], np.fft.rfftfreq(spectrum.shape[0])[col]]) / peak_radius
-    values = []
-    for offset in (-step, 0.0, step):
-        f_row, f_col = unit * (peak_radius + offset)
-        r = int(round(f_row * spectrum.shape[0])) % spectrum.shape[0]
-        c = int(round(abs(f_col) * spectrum.shape[0]))
-        values.append(spectrum[r, min(c, spectrum.shape[1] - 1)])
-    low, centre, high = values
-    curvature = low - 2 * centre + high
-    shift = 0.5 * (low - high) / curvature if curvature < 0 else 0.0
-    return float(peak_radius + np.clip(shift, -0.5, 0.5) * step)
+def _quartiles(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First and third quartiles of each row of ``values`` (B, n), as ``np.percentile``
+    with linear interpolation, from one partial sort."""
+    places = np.array([0.25, 0.75]) * (values.shape[1] - 1)
+    below = np.floor(places).astype(int)
+    above = np.minimum(below + 1, values.shape[1] - 1)
+    ordered = np.partition(values, np.unique(np.concatenate([below, above])), axis=1).astype(np.float64)
+    low, high = (ordered[:, b] + (p - b) * (ordered[:, a] - ordered[:, b]) for b, a, p in zip(below, above, places))
+    return low, high
+
+
+def _peak_radii(blocks: np.ndarray, block_px: int) -> np.ndarray:
+    """Radial frequency (cycles a pixel) of each block's spectral peak ``(B,)``, refined by
+    a parabola along the radius through the peak and its neighbours one padded bin further
+    in and out."""
+    padded = block_px * 4
+    # Ridges closer than 3 pixels or further than a quarter of the block are not ridges:
+    # only the columns of the half-spectrum below a third of a cycle a pixel (and one past,
+    # all zero, for the peak's neighbours) are transformed.
+    f_rows = np.fft.fftfreq(padded)
+    f_cols = np.fft.rfftfreq(padded)[: int(np.count_nonzero(np.fft.rfftfreq(padded) < 1.0 / 3.0)) + 1]
+    radius = np.hypot(f_rows[:, None], f_cols[None, :])
+    band = (radius > 4.0 / block_px) & (radius < 1.0 / 3.0)
+    window = np.outer(np.hanning(block_px), np.hanning(block_px)).astype(np.float32)
+    radii = np.ones(len(blocks))
+    for start in range(0, len(blocks), SPECTRUM_BATCH):
+        batch = blocks[start : start + SPECTRUM_BATCH]
+        centred = (batch - batch.mean(axis=(1, 2), keepdims=True)) * window
+        # The zero-padded 2-D transform in two passes: along rows, then down the kept columns.
+        along_rows = fft.rfft(centred, n=padded, axis=2, workers=FFT_WORKERS)[:, :, : len(f_cols)]
+        transform = fft.fft(along_rows, n=padded, axis=1, workers=FFT_WORKERS)
+        spectrum = np.where(band, transform.real**2 + transform.imag**2, np.float32(0.0)).reshape(len(batch), -1)
+        row, col = np.unravel_index(np.argmax(spectrum, axis=1), radius.shape)
+        peak = radius[row, col]
+        unit = np.stack([f_rows[row], f_cols[col]], axis=1) / np.maximum(peak, 1e-12)[:, None]
+        values = []
+        for offset in (-1.0 / padded, 0.0, 1.0 / padded):
+            at = unit * (peak + offset)[:, None]
+            r = np.round(at[:, 0] * padded).astype(int) % padded
+            c = np.minimum(np.round(np.abs(at[:, 1]) * padded).astype(int), radius.shape[1] - 1)
+            values.append(spectrum[np.arange(len(batch)), r * radius.shape[1] + c].astype(np.float64))
+        low, centre, high = values
+        curvature = low - 2 * centre + high
+        shift = np.where(curvature < 0, 0.5 * (low - high) / np.where(curvature < 0, curvature, -1.0), 0.0)
+        radii[start : start + len(batch)] = np.where(peak > 0, peak + np.clip(shift, -0.5, 0.5) / padded, 1.0)
+    return radii
 
 
 def print_quality(image: np.ndarray, mask: np.ndarray, *, pitch_mm: float) -> dict[str, float]:

@@ -17,6 +17,8 @@ import cv2
 import numpy as np
 from scipy import fft
 
+from appliance.pipeline.integrate import FFT_WORKERS
+
 PPI_500_MM = 25.4 / 500.0
 
 # Ridge periods on the skin: nominal (for what the camera must resolve) and the band kept.
@@ -40,28 +42,31 @@ CONTRAST_GAIN = 0.7
 DIRECT_BLUR_MAX_SIGMA_PX = 6.0
 
 
-def gaussian_blur(image: np.ndarray, sigma_px: float) -> np.ndarray:
-    """Gaussian blur ``(H, W)`` float32; wide kernels are applied at a coarser scale."""
+def gaussian_blur(image: np.ndarray, sigma_px: float, sigma_rows_px: float | None = None, *,
+                  border: int = cv2.BORDER_REFLECT_101) -> np.ndarray:
+    """Gaussian blur ``(H, W)`` float32, ``sigma_px`` along rows and ``sigma_rows_px``
+    (default the same) down the columns, beyond the image as ``border`` says; wide kernels
+    are applied at a coarser scale."""
     image = image.astype(np.float32)
-    if sigma_px <= DIRECT_BLUR_MAX_SIGMA_PX:
-        return cv2.GaussianBlur(image, (0, 0), sigma_px)
-    factor = int(sigma_px // 3)
+    sigma_rows_px = sigma_px if sigma_rows_px is None else sigma_rows_px
+    if max(sigma_px, sigma_rows_px) <= DIRECT_BLUR_MAX_SIGMA_PX:
+        return cv2.GaussianBlur(image, (0, 0), sigma_px, sigmaY=sigma_rows_px, borderType=border)
+    across, down = max(1, int(sigma_px // 3)), max(1, int(sigma_rows_px // 3))
     rows, cols = image.shape
-    small = cv2.resize(image, (max(1, cols // factor), max(1, rows // factor)), interpolation=cv2.INTER_AREA)
-    small = cv2.GaussianBlur(small, (0, 0), sigma_px / factor)
+    small = cv2.resize(image, (max(1, cols // across), max(1, rows // down)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma_px / across, sigmaY=sigma_rows_px / down, borderType=border)
     return cv2.resize(small, (cols, rows), interpolation=cv2.INTER_LINEAR)
 
 
-def masked_blur(image: np.ndarray, mask: np.ndarray, sigma_px: float) -> np.ndarray:
-    """Gaussian blur of ``image`` using only pixels in ``mask`` (normalised convolution)."""
+def masked_blur(image: np.ndarray, mask: np.ndarray, sigma_px: float, sigma_rows_px: float | None = None, *,
+                border: int = cv2.BORDER_REFLECT_101) -> np.ndarray:
+    """Gaussian blur of ``image`` using only pixels in ``mask`` (normalised convolution);
+    sigmas and ``border`` as ``gaussian_blur``'s (``cv2.BORDER_CONSTANT``: nothing beyond
+    the image counts, for an image cut out of a larger one)."""
     values = np.where(mask, image, 0.0)
-    blurred = gaussian_blur(values, sigma_px)
-    norm = gaussian_blur(mask.astype(np.float32), sigma_px)
+    blurred = gaussian_blur(values, sigma_px, sigma_rows_px, border=border)
+    norm = gaussian_blur(mask.astype(np.float32), sigma_px, sigma_rows_px, border=border)
     return np.where(norm > 1e-6, blurred / np.maximum(norm, 1e-6), 0.0)
-
-
-def _unit(vectors: np.ndarray) -> np.ndarray:
-    return vectors / np.maximum(np.linalg.norm(vectors, axis=-1, keepdims=True), 1e-12)
 
 
 def relief_slopes(
@@ -88,18 +93,33 @@ def relief_slopes(
         slopes average out over a ridge; what does not is the smooth shape's mismatch, worst
         at the finger's edges); 0 off the mask.
     """
-    along_cols = np.gradient(positions_mm.astype(np.float64), axis=1)
-    along_rows = np.gradient(positions_mm.astype(np.float64), axis=0)
-    smooth = _unit(np.cross(along_rows, along_cols))
-    smooth *= np.sign(smooth[..., 2:3] + 1e-12)  # towards the camera
-    height = np.maximum(np.sum(normals * smooth, axis=-1), 1e-3)
+    # Component by component, as (h, w) float32 planes.
+    normal = [normals[..., k].astype(np.float32) for k in range(3)]
+    point = [positions_mm[..., k].astype(np.float32) for k in range(3)]
+    along_cols = [np.gradient(c, axis=1) for c in point]
+    along_rows = [np.gradient(c, axis=0) for c in point]
+    # The smooth surface's normal, towards the camera: perpendicular to both tangents, so
+    # they need no projection onto its tangent plane.
+    smooth = [along_rows[1] * along_cols[2] - along_rows[2] * along_cols[1],
+              along_rows[2] * along_cols[0] - along_rows[0] * along_cols[2],
+              along_rows[0] * along_cols[1] - along_rows[1] * along_cols[0]]
+    length = np.maximum(_length(smooth), np.float32(1e-12)) * np.where(smooth[2] < 0, np.float32(-1), np.float32(1))
+    height = np.maximum(_dot(normal, smooth) / length, np.float32(1e-3))
     slopes = []
     for tangent in (along_cols, along_rows):
-        tangent = _unit(tangent - np.sum(tangent * smooth, axis=-1, keepdims=True) * smooth)
-        slope = np.where(mask, np.clip(-np.sum(normals * tangent, axis=-1) / height, -MAX_RELIEF_SLOPE, MAX_RELIEF_SLOPE), 0.0)
+        slope = -_dot(normal, tangent) / (np.maximum(_length(tangent), np.float32(1e-12)) * height)
+        slope = np.where(mask, np.clip(slope, -MAX_RELIEF_SLOPE, MAX_RELIEF_SLOPE), np.float32(0.0))
         slope -= masked_blur(slope, mask, SLOPE_DETREND_MM / pitch_mm)
-        slopes.append(np.where(mask, slope, 0.0).astype(np.float32))
+        slopes.append(np.where(mask, slope, np.float32(0.0)).astype(np.float32))
     return slopes[0], slopes[1]
+
+
+def _dot(a: list[np.ndarray], b: list[np.ndarray]) -> np.ndarray:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _length(a: list[np.ndarray]) -> np.ndarray:
+    return np.sqrt(_dot(a, a))
 
 
 def integrate_band(
@@ -111,13 +131,14 @@ def integrate_band(
     rows, cols = along_cols.shape
     margin = int(np.ceil(2 * band_mm[1] / pitch_mm))
     padded = (fft.next_fast_len(rows + margin), fft.next_fast_len(cols + margin, real=True))
-    k_row = 2 * np.pi * np.fft.fftfreq(padded[0], d=pitch_mm)[:, None]
-    k_col = 2 * np.pi * np.fft.rfftfreq(padded[1], d=pitch_mm)[None, :]
+    k_row = (2 * np.pi * fft.fftfreq(padded[0], d=pitch_mm)[:, None]).astype(np.float32)
+    k_col = (2 * np.pi * fft.rfftfreq(padded[1], d=pitch_mm)[None, :]).astype(np.float32)
     k_sq = k_row**2 + k_col**2
     k_sq[0, 0] = 1.0
-    spectrum = -1j * (k_col * fft.rfft2(along_cols, s=padded, workers=1)
-                      + k_row * fft.rfft2(along_rows, s=padded, workers=1)) / k_sq
-    relief = fft.irfft2(spectrum * _band(np.sqrt(k_sq) / (2 * np.pi), band_mm), s=padded, workers=1)
+    # Both slopes in one batched transform, as float32.
+    spectra = fft.rfft2(np.stack([along_cols, along_rows]).astype(np.float32), s=padded, workers=FFT_WORKERS)
+    transfer = -1j * _band(np.sqrt(k_sq) / np.float32(2 * np.pi), band_mm) / k_sq
+    relief = fft.irfft2((spectra[0] * k_col + spectra[1] * k_row) * transfer, s=padded, workers=FFT_WORKERS)
     return relief[:rows, :cols].astype(np.float32)
 
 

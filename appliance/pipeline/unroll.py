@@ -15,9 +15,8 @@ import dataclasses
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
-from appliance.camera_frame import pixel_grid_mm
+from appliance.camera_frame import pixel_to_mm
 from appliance.pipeline.ridges import (
     MIN_PROJECTED_PERIOD_PX,
     NOMINAL_RIDGE_PERIOD_MM,
@@ -25,6 +24,7 @@ from appliance.pipeline.ridges import (
     RIDGE_BAND_MM,
     contact_print,
     dominant_period_px,
+    gaussian_blur,
     integrate_band,
     masked_blur,
     relief_slopes,
@@ -35,24 +35,97 @@ from appliance.pipeline.symmetric3 import symmetric_adjugate
 SHAPE_SMOOTHING_MM = 0.25
 # Step along the skin of the smoothing's working grid (a fifth of the smoothing scale).
 SHAPE_STEP_MM = 0.05
+# The skin's geometry (arc lengths, the smooth shape) varies over the smoothing scale, not
+# over camera pixels: along the finger it is computed on bands of image rows about this
+# high (a third of the smoothing scale; 4 rows at 1.3 MP, 2 at 0.3 MP) and interpolated
+# between them. Across the finger every column is kept: there the finger's edge is steep,
+# and a pixel's worth of image is several of skin.
+SKIN_BAND_MM = 0.08
 
 
-def _arc_steps(heights: np.ndarray, valid: np.ndarray, pitch: float, axis: int) -> np.ndarray:
-    """Length of each step between neighbours along ``axis``; a flat step off the mask."""
-    rise = np.diff(heights, axis=axis)
-    both = np.logical_and(np.take(valid, range(1, valid.shape[axis]), axis=axis),
-                          np.take(valid, range(0, valid.shape[axis] - 1), axis=axis))
-    return np.where(both, np.sqrt(pitch**2 + rise**2), pitch)
+@dataclasses.dataclass(frozen=True)
+class SkinBands:
+    """The depth averaged over bands of image rows, over the mask's bounding box: the grid
+    the skin's geometry is computed on.
+
+    Attributes
+    ----------
+    depth : (h, w) float64
+        Mean depth (mm) of each band's masked pixels in each column; 0 where it has none.
+    count : (h, w) float64
+        How many masked pixels that is.
+    factor : int
+        Rows a band.
+    top, left : int
+        Image row and column of the first band's first pixel.
+    """
+
+    depth: np.ndarray
+    count: np.ndarray
+    factor: int
+    top: int
+    left: int
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self.count > 0
+
+    @property
+    def cols(self) -> np.ndarray:
+        """``(w,)`` image columns of the bands' columns."""
+        return self.left + np.arange(self.depth.shape[1], dtype=float)
+
+    def band_rows(self, rows: np.ndarray) -> np.ndarray:
+        """Image rows (pixels) as fractional band indices."""
+        return (rows - self.top - (self.factor - 1) / 2.0) / self.factor
 
 
-def _chord_lengths(heights: np.ndarray, valid: np.ndarray, pitch: float) -> np.ndarray:
-    """Arc length ``(lines, n)`` along each line (axis 1) of the polyline through ``heights``."""
-    steps = _arc_steps(heights, valid, pitch, axis=1)
-    return np.concatenate([np.zeros((heights.shape[0], 1)), np.cumsum(steps, axis=1)], axis=1)
+def skin_bands(depth: np.ndarray, mask: np.ndarray, *, factor: int) -> SkinBands:
+    """``depth`` (H, W) averaged over the ``mask`` (not empty) in bands of ``factor`` rows
+    that tile the mask's bounding box."""
+    rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    top, left = int(rows_on[0]), int(cols_on[0])
+    box = np.s_[top : int(rows_on[-1]) + 1, left : int(cols_on[-1]) + 1]
+    inside = mask[box]
+    bands = -(-inside.shape[0] // factor)
+
+    def band_sums(array: np.ndarray) -> np.ndarray:
+        short = bands * factor - array.shape[0]  # the last band's rows past the box add nothing
+        return np.pad(array, ((0, short), (0, 0))).reshape(bands, factor, -1).sum(axis=1).astype(np.float64)
+
+    count = band_sums(inside.astype(np.float32))
+    return SkinBands(
+        depth=band_sums(np.where(inside, depth[box], np.float32(0.0))) / np.maximum(count, 1.0),
+        count=count,
+        factor=factor,
+        top=top,
+        left=left,
+    )
+
+
+def _interp_rows(queries: np.ndarray, x: np.ndarray, y: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    """``np.interp(queries[k], x[k, valid[k]], y[k, valid[k]])`` for every row ``k`` at once
+    (each row's ``x`` rising on its valid entries, every row with one), NaN outside a row's
+    range: the rows are laid end to end, each shifted past the last, so one call does them
+    all."""
+    valid = np.ones(x.shape, bool) if valid is None else valid
+    low = np.where(valid, x, np.inf).min(axis=1)
+    high = np.where(valid, x, -np.inf).max(axis=1)
+    shift = np.arange(x.shape[0]) * (float(np.max(high - low)) + 1.0) - low
+    values = np.interp(queries + shift[:, None], (x + shift[:, None])[valid], y[valid])
+    return np.where((queries < low[:, None]) | (queries > high[:, None]), np.nan, values)
+
+
+def _chord_lengths(heights: np.ndarray, valid: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Arc length ``(lines, n)`` along each line (axis 1) of the polyline through
+    ``(positions, heights)``; a flat step off ``valid``."""
+    run = np.diff(positions, axis=1)
+    rise = np.where(valid[:, 1:] & valid[:, :-1], np.diff(heights, axis=1), 0.0)
+    return np.concatenate([np.zeros((heights.shape[0], 1)), np.cumsum(np.hypot(run, rise), axis=1)], axis=1)
 
 
 def _local_quadratic_weights(step_mm: float, sigma_mm: float) -> list[np.ndarray]:
-    """Gaussian kernels times ``x^k`` (k = 0..4), ``x`` the offset in mm, for correlate1d."""
+    """Gaussian kernels times ``x^k`` (k = 0..4), ``x`` the offset in mm, for correlation."""
     half = int(np.ceil(3.0 * sigma_mm / step_mm))
     x = np.arange(-half, half + 1) * step_mm
     gauss = np.exp(-0.5 * (x / sigma_mm) ** 2)
@@ -60,133 +133,170 @@ def _local_quadratic_weights(step_mm: float, sigma_mm: float) -> list[np.ndarray
 
 
 def smooth_along_lines(
-    heights: np.ndarray, valid: np.ndarray, *, pitch_mm: float, sigma_mm: float = SHAPE_SMOOTHING_MM,
-    param_mm: np.ndarray | None = None,
+    heights: np.ndarray, valid: np.ndarray, *, positions_mm: np.ndarray, step_mm: float,
+    line_step_mm: float | None = None, sigma_mm: float = SHAPE_SMOOTHING_MM,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Each line (axis 1) of a height field smoothed over ``sigma_mm`` of its own arc length,
     and the arc length of the smoothed line.
 
     A Gaussian-weighted local quadratic fit, in a parameter that follows the skin (arc
-    length along the line, here of a first masked blur), of the height and of the pixel
-    position: unlike a blur in the image it smooths the same amount of skin on the steep
-    sides as in the middle (where a pixel spans several times more skin), and unlike a
-    masked blur it is not biased where the line ends (a quadratic fits both sides of a point
-    and one side alike).
+    length along the line, here of a first masked blur), of the height and of the position
+    along the line: unlike a blur in the image it smooths the same amount of skin on the
+    steep sides as in the middle (where a pixel spans several times more skin), and unlike
+    a masked blur it is not biased where the line ends (a quadratic fits both sides of a
+    point and one side alike). The arc length is that of the fitted curve, from its slopes.
 
     Parameters
     ----------
     heights : (lines, n) float, mm; anything off ``valid``
     valid : (lines, n) bool
-    pitch_mm : float
-        Pixel step along the lines.
-    param_mm : (lines, n) float, optional
-        A parameter rising along every line's valid pixels, about arc length; by default the
-        arc length of the heights after a masked blur over ``sigma_mm``.
+    positions_mm : (lines, n) float
+        Each sample's place along its line, rising along every line.
+    step_mm, line_step_mm : float
+        The samples' typical spacing (their grid's pitch) along and (default the same)
+        between the lines, for the first blur.
 
     Returns
     -------
     smoothed : (lines, n) float64
-        Fitted height at every valid pixel (0 elsewhere).
+        Fitted height at every valid sample (0 elsewhere).
     arc_mm : (lines, n) float64
-        Arc length of the fitted line from its first valid pixel (0 off ``valid``).
+        Arc length of the fitted line from its first valid sample (0 off ``valid``).
     """
     heights = np.where(valid, np.nan_to_num(heights), 0.0).astype(float)
-    if param_mm is None:
-        blurred = masked_blur(heights, valid, sigma_mm / pitch_mm).astype(float)
-        param_mm = _chord_lengths(blurred, valid, pitch_mm)
-    lines, n = heights.shape
+    smoothed, arc = np.zeros(heights.shape), np.zeros(heights.shape)
     has = np.flatnonzero(valid.any(axis=1))
-    smoothed, arc = np.zeros((lines, n)), np.zeros((lines, n))
     if has.size == 0:
         return smoothed, arc
+    line_step_mm = step_mm if line_step_mm is None else line_step_mm
+    # The lines may be cut out of a larger image: nothing beyond them counts.
+    blurred = masked_blur(heights, valid, sigma_mm / step_mm, sigma_mm / line_step_mm,
+                          border=cv2.BORDER_CONSTANT).astype(float)[has]
+    heights, valid, positions_mm = heights[has], valid[has], positions_mm[has]
+    param_mm = _chord_lengths(blurred, valid, positions_mm)
     first = np.where(valid, param_mm, np.inf).min(axis=1)
     last = np.where(valid, param_mm, -np.inf).max(axis=1)
-    count = int(np.ceil(float(np.max(last[has] - first[has])) / SHAPE_STEP_MM)) + 1
-    grid = first[has, None] + np.arange(count)[None, :] * SHAPE_STEP_MM
-    inside = grid <= last[has, None] + 1e-9
-    position = np.arange(n) * pitch_mm
-    sampled_height = np.zeros((has.size, count))
-    sampled_position = np.zeros((has.size, count))
-    for k, line in enumerate(has):
-        on = valid[line]
-        sampled_height[k] = np.interp(grid[k], param_mm[line, on], heights[line, on])
-        sampled_position[k] = np.interp(grid[k], param_mm[line, on], position[on])
-    weight = inside.astype(float)
+    count = int(np.ceil(float(np.max(last - first)) / SHAPE_STEP_MM)) + 1
+    grid = first[:, None] + np.arange(count)[None, :] * SHAPE_STEP_MM
+    inside = grid <= last[:, None] + 1e-9
+    weight = inside.astype(np.float32)
     kernels = _local_quadratic_weights(SHAPE_STEP_MM, sigma_mm)
-    moments = [ndimage.correlate1d(weight, kernel, axis=1, mode="constant") for kernel in kernels]
-    height_fit, position_fit = (
-        _local_quadratic_fit(moments, [ndimage.correlate1d(weight * values, kernels[k], axis=1, mode="constant")
-                                       for k in range(3)], sigma_mm)
-        for values in (sampled_height, sampled_position)
+
+    def correlate(values: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+        # In float32, a few times faster than float64: arc lengths move by 1e-5 mm in 20.
+        return cv2.filter2D(values.astype(np.float32), -1, kernel[None, :].astype(np.float32),
+                            borderType=cv2.BORDER_CONSTANT).astype(np.float64)
+
+    fit = _local_quadratic_fit([correlate(weight, kernel) for kernel in kernels], sigma_mm)
+    # Samples past a line's end get no weight; any finite value does there.
+    (height_value, height_slope), (_, position_slope) = (
+        fit([correlate(weight * np.nan_to_num(_interp_rows(grid, param_mm, values, valid)), kernels[k])
+             for k in range(3)])
+        for values in (heights, positions_mm)
     )
-    speed = np.where(inside, np.hypot(height_fit[1], position_fit[1]), 0.0)
+    speed = np.where(inside, np.hypot(height_slope, position_slope), 0.0)
     grid_arc = np.concatenate([np.zeros((has.size, 1)), np.cumsum((speed[:, 1:] + speed[:, :-1]) / 2, axis=1)],
                               axis=1) * SHAPE_STEP_MM
-    for k, line in enumerate(has):
-        on = valid[line]
-        smoothed[line, on] = np.interp(param_mm[line, on], grid[k], height_fit[0][k])
-        arc[line, on] = np.interp(param_mm[line, on], grid[k], grid_arc[k])
+    # Back from the uniform grid to the samples: a fractional index into it.
+    index = np.clip((param_mm - first[:, None]) / SHAPE_STEP_MM, 0.0, count - 1.0)
+    lower = np.minimum(index.astype(int), max(count - 2, 0))
+    upper = np.minimum(lower + 1, count - 1)
+    fraction = index - lower
+
+    def at_samples(on_grid: np.ndarray) -> np.ndarray:
+        below = np.take_along_axis(on_grid, lower, axis=1)
+        return np.where(valid, below + fraction * (np.take_along_axis(on_grid, upper, axis=1) - below), 0.0)
+
+    smoothed[has], arc[has] = at_samples(height_value), at_samples(grid_arc)
     return smoothed, arc
 
 
-def _local_quadratic_fit(moments: list[np.ndarray], weighted_values: list[np.ndarray],
-                         sigma_mm: float) -> tuple[np.ndarray, np.ndarray]:
-    """Value and slope of the weighted quadratic fit at every sample, from the fit's moments.
+def _local_quadratic_fit(moments: list[np.ndarray], sigma_mm: float):
+    """The weighted quadratic fit's value and slope at every sample, as a function of the
+    fitted values' weighted sums.
 
-    ``moments[k]`` is the sum of ``w x^k`` (k = 0..4) and ``weighted_values[k]`` the sum of
-    ``w x^k y``, all of one shape. The normal equations' matrix is the symmetric Hankel
-    matrix of the moments; it is solved in closed form by its adjugate
-    (``symmetric_adjugate``), which agrees with ``np.linalg.solve`` to rounding.
+    ``moments[k]`` is the sum of ``w x^k`` (k = 0..4); the returned function takes the sums
+    of ``w x^k y`` (k = 0..2), all of one shape, and returns ``(value, slope)``. The normal
+    equations' matrix is the symmetric Hankel matrix of the moments; it is solved in closed
+    form by its adjugate (``symmetric_adjugate``, formed once for every fit of the same
+    samples), which agrees with ``np.linalg.solve`` to rounding.
     """
     m0, m1, m2, m3, m4 = moments
-    r0, r1, r2 = weighted_values
     # A touch of damping keeps the fit defined where a line has only a few samples.
-    co_a, co_b, co_c, co_d, co_e, _, determinant = symmetric_adjugate(
+    *cofactors, _, determinant = symmetric_adjugate(
         m0 + 1e-12, m1, m2, m2 + 1e-4 * sigma_mm**2 * m0 + 1e-12, m3, m4 + 1e-4 * sigma_mm**4 * m0 + 1e-12)
-    value = (co_a * r0 + co_b * r1 + co_c * r2) / determinant
-    slope = (co_b * r0 + co_d * r1 + co_e * r2) / determinant
-    return value, slope
+    co_a, co_b, co_c, co_d, co_e = (c / determinant for c in cofactors)
+
+    def value_and_slope(weighted_values: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        r0, r1, r2 = weighted_values
+        return co_a * r0 + co_b * r1 + co_c * r2, co_b * r0 + co_d * r1 + co_e * r2
+
+    return value_and_slope
 
 
-def _monotone(arc_mm: np.ndarray, valid: np.ndarray, pitch_mm: float) -> np.ndarray:
-    """Arc lengths ``(lines, n)`` on ``valid`` continued by flat pixel steps off it, so that
-    every line's coordinate rises from 0 at its first pixel."""
-    steps = np.where(valid[:, 1:] & valid[:, :-1], np.diff(arc_mm, axis=1), pitch_mm)
+def _monotone(arc_mm: np.ndarray, valid: np.ndarray, positions_mm: np.ndarray) -> np.ndarray:
+    """Arc lengths ``(lines, n)`` on ``valid`` continued off it by the image's own steps
+    (``positions_mm``), so that every line's coordinate rises from 0 at its first sample."""
+    steps = np.where(valid[:, 1:] & valid[:, :-1], np.diff(arc_mm, axis=1), np.diff(positions_mm, axis=1))
     return np.concatenate([np.zeros((arc_mm.shape[0], 1)), np.cumsum(steps, axis=1)], axis=1)
 
 
-def smooth_shape(depth: np.ndarray, mask: np.ndarray, *, pixel_pitch_mm: float) -> np.ndarray:
-    """Depth ``(H, W)`` float64 without its ridges (masked blur at ``SHAPE_SMOOTHING_MM``):
-    the surface whose normal the ridges tilt away from."""
-    return masked_blur(np.nan_to_num(depth), mask, SHAPE_SMOOTHING_MM / pixel_pitch_mm).astype(float)
+def smooth_shape(bands: SkinBands, *, pixel_pitch_mm: float) -> np.ndarray:
+    """Depth ``(h, w)`` float32 of the bands without the ridges: a masked blur over
+    ``SHAPE_SMOOTHING_MM`` on square blocks of ``factor`` columns of the bands (each block
+    weighted by its masked pixels), the surface whose normal the ridges tilt away from."""
+    factor, (h, w) = bands.factor, bands.depth.shape
+    wide = -(-w // factor) * factor
+
+    def block_sums(array: np.ndarray) -> np.ndarray:
+        return np.pad(array, ((0, 0), (0, wide - w))).reshape(h, -1, factor).sum(axis=2)
+
+    sigma = SHAPE_SMOOTHING_MM / (pixel_pitch_mm * factor)
+    # Normalised convolution, each block weighted by its masked pixels; the bands are cut
+    # out of the image, so nothing beyond them counts.
+    norm, blurred = (gaussian_blur(block_sums(values), sigma, border=cv2.BORDER_CONSTANT)
+                     for values in (bands.count, bands.depth * bands.count))
+    blocks = np.where(norm > 1e-6, blurred / np.maximum(norm, 1e-6), 0.0)
+    return cv2.resize(blocks, (wide, h), interpolation=cv2.INTER_LINEAR)[:, :w]
 
 
 def skin_coordinates(
-    depth: np.ndarray, mask: np.ndarray, *, pixel_pitch_mm: float
+    bands: SkinBands, depth: np.ndarray, mask: np.ndarray, *, pixel_pitch_mm: float
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """Arc-length coordinates of every pixel on the smooth finger surface.
+    """Arc-length coordinates on the smooth finger surface.
 
-    Arc lengths are those of the depth smoothed along each row, and then along the central
-    column, over ``SHAPE_SMOOTHING_MM`` of skin (``smooth_along_lines``).
+    Arc lengths are those of the depth smoothed over ``SHAPE_SMOOTHING_MM`` of skin
+    (``smooth_along_lines``) along each band of rows, and along the image's central column
+    (``depth`` (H, W) and ``mask`` there, at every row: at the tip a row is several of skin).
 
     Returns
     -------
-    u : (H, W) float64
-        Arc length along the pixel's row from the central column, mm (negative to the left).
+    u : (h, w) float64
+        Arc length along each band from the central column, mm (negative to the left), at
+        every column of the bands.
     v : (H,) float64
         Arc length up the central column from the last row, mm (larger towards the tip,
         which is towards the image's top).
     centre_col : int
     """
-    centre_col = int(round(np.average(np.arange(mask.shape[1]), weights=mask.sum(axis=0)))) if mask.any() else 0
-    across_rows, along_rows = smooth_along_lines(depth, mask, pitch_mm=pixel_pitch_mm)
-    u = _monotone(along_rows, mask, pixel_pitch_mm)
-    u -= u[:, centre_col : centre_col + 1]
-    # The central column bottom to top, against the image's rows.
-    column = across_rows[::-1, centre_col][None, :]
+    valid = bands.valid
+    centre_col = int(round(np.average(np.arange(mask.shape[1]), weights=mask.sum(axis=0))))
+    along = np.broadcast_to(bands.cols * pixel_pitch_mm, valid.shape)
+    u = _monotone(smooth_along_lines(bands.depth, valid, positions_mm=along, step_mm=pixel_pitch_mm,
+                                     line_step_mm=pixel_pitch_mm * bands.factor)[1], valid, along)
+    u -= u[:, centre_col - bands.left : centre_col - bands.left + 1]
+    # The central column bottom to top, against the image's rows, smoothed first along
+    # every row (by the same fit, over a strip whose ends barely reach the centre's fit:
+    # its heights move by under a micrometre against whole rows').
+    half = int(np.ceil(4 * SHAPE_SMOOTHING_MM / pixel_pitch_mm))
+    strip = np.s_[:, max(centre_col - half, 0) : centre_col + half + 1]
+    strip_positions = np.broadcast_to(np.arange(mask.shape[1])[strip[1]] * pixel_pitch_mm, mask[strip].shape)
+    across = smooth_along_lines(depth[strip], mask[strip], positions_mm=strip_positions, step_mm=pixel_pitch_mm)[0]
+    column = across[::-1, centre_col - strip[1].start][None, :]
     on = mask[::-1, centre_col][None, :]
-    up = _monotone(smooth_along_lines(column, on, pitch_mm=pixel_pitch_mm)[1], on, pixel_pitch_mm)[0, ::-1]
-    return u, up, centre_col
+    up = np.arange(mask.shape[0], dtype=float)[None, :] * pixel_pitch_mm
+    v = _monotone(smooth_along_lines(column, on, positions_mm=up, step_mm=pixel_pitch_mm)[1], on, up)[0, ::-1]
+    return u, v, centre_col
 
 
 @dataclasses.dataclass(frozen=True)
@@ -196,15 +306,18 @@ class PrintGeometry:
     Attributes
     ----------
     map_cols, map_rows : (h, w) float32
-        Image column and row of each print pixel (-1 off the finger).
+        Image column and row of each print pixel (continued smoothly off the finger).
     mask : (h, w) bool
         Print pixels on the finger.
-    image_cols, image_rows : (H, W) float32
-        Print column and row of each image pixel (-1 off the finger).
+    image_cols, image_rows : (h_box, w_box) float32
+        Print column and row of each pixel of ``image_box`` (-1 off the finger).
     positions_mm : (h, w, 3) float32
         Camera-frame point of the smooth surface at each print pixel.
     pitch_mm : float
         Print pixel size on the skin.
+    image_box : tuple of two slices
+        The finger's bounding box in the image.
+    image_shape : (H, W)
     """
 
     map_cols: np.ndarray
@@ -214,22 +327,35 @@ class PrintGeometry:
     image_rows: np.ndarray
     positions_mm: np.ndarray
     pitch_mm: float
+    image_box: tuple[slice, slice]
+    image_shape: tuple[int, int]
 
     @property
     def shape(self) -> tuple[int, int]:
         return self.mask.shape  # type: ignore[return-value]
 
     def sample(self, image: np.ndarray, *, interpolation: int = cv2.INTER_LINEAR, fill: float = 0.0) -> np.ndarray:
-        """``image`` (H, W[, C]) resampled onto the print grid, ``fill`` off the finger."""
-        sampled = cv2.remap(image, self.map_cols, self.map_rows, interpolation, borderMode=cv2.BORDER_CONSTANT,
+        """``image`` resampled onto the print grid, ``fill`` off the finger: an image of the
+        camera's grid (H, W[, C]), or of its ``image_box`` alone (the box cut out of one)."""
+        rows, cols = self.image_box
+        if image.shape[:2] != self.image_shape:
+            if image.shape[:2] != self.image_cols.shape:
+                raise ValueError(f"an image of {image.shape[:2]} is neither of the camera's grid nor of its box")
+            map_cols, map_rows = self.map_cols - np.float32(cols.start), self.map_rows - np.float32(rows.start)
+        else:
+            map_cols, map_rows = self.map_cols, self.map_rows
+        sampled = cv2.remap(image, map_cols, map_rows, interpolation, borderMode=cv2.BORDER_CONSTANT,
                             borderValue=fill)
         keep = self.mask if sampled.ndim == 2 else self.mask[..., None]
         return np.where(keep, sampled, fill).astype(image.dtype)
 
     def to_image(self, print_image: np.ndarray, *, fill: float = 255) -> np.ndarray:
-        """A print-grid array drawn back onto the camera's image grid."""
-        return cv2.remap(print_image, self.image_cols, self.image_rows, cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=fill)
+        """A print-grid array ``(h, w)`` drawn back onto the camera's image grid, ``fill``
+        off the finger."""
+        drawn = np.full(self.image_shape, fill, dtype=print_image.dtype)
+        drawn[self.image_box] = cv2.remap(print_image, self.image_cols, self.image_rows, cv2.INTER_LINEAR,
+                                          borderMode=cv2.BORDER_CONSTANT, borderValue=fill)
+        return drawn
 
     def image_px_per_print_px(self) -> np.ndarray:
         """``(h, w)`` float32: the image distance, in pixels, of one print-pixel step in the
@@ -255,33 +381,44 @@ def print_geometry(
     depth : (H, W) float, mm, NaN off the mask
     mask : (H, W) bool, not empty
     """
-    u, v, _ = skin_coordinates(depth, mask, pixel_pitch_mm=pixel_pitch_mm)
+    bands = skin_bands(depth, mask, factor=max(1, int(round(SKIN_BAND_MM / pixel_pitch_mm))))
+    u, v, _ = skin_coordinates(bands, depth, mask, pixel_pitch_mm=pixel_pitch_mm)
     rows_on = np.flatnonzero(mask.any(axis=1))
-    u_on = u[mask]
+    u_on = u[bands.valid]
     grid_u = np.arange(u_on.min(), u_on.max() + output_pitch_mm, output_pitch_mm)
     grid_v = np.arange(v[rows_on[0]], v[rows_on[-1]] - output_pitch_mm, -output_pitch_mm)
     # v falls monotonically down the image; np.interp wants it rising.
     source_rows = np.interp(-grid_v, -v, np.arange(len(v)))
-    cols = np.arange(mask.shape[1], dtype=float)
-    map_cols = np.empty((len(grid_v), len(grid_u)), dtype=np.float32)
-    lower = np.clip(np.floor(source_rows).astype(int), 0, len(v) - 1)
-    upper = np.clip(lower + 1, 0, len(v) - 1)
-    fraction = source_rows - lower
-    for j in range(len(grid_v)):  # one np.interp per output row, between the two image rows
-        left = np.interp(grid_u, u[lower[j]], cols, left=-1.0, right=-1.0)
-        right = np.interp(grid_u, u[upper[j]], cols, left=-1.0, right=-1.0)
-        map_cols[j] = np.where((left < 0) | (right < 0), -1.0, left + fraction[j] * (right - left))
+    # Every band read at the print's u, then each print row between its two bands.
+    band_cols = np.broadcast_to(bands.cols, u.shape)
+    cols_at = _interp_rows(np.broadcast_to(grid_u, (u.shape[0], grid_u.size)), u, band_cols)
+    reached = np.isfinite(cols_at)
+    cols_at = np.where(reached, cols_at, np.where(grid_u[None, :] < u[:, :1], bands.cols[0], bands.cols[-1]))
+    band_row = bands.band_rows(source_rows)
+    lower = np.clip(np.floor(band_row).astype(int), 0, u.shape[0] - 1)
+    upper = np.clip(lower + 1, 0, u.shape[0] - 1)
+    fraction = np.clip(band_row - lower, 0.0, 1.0)[:, None]
+    map_cols = (cols_at[lower] + fraction * (cols_at[upper] - cols_at[lower])).astype(np.float32)
     map_rows = np.repeat(source_rows[:, None], len(grid_u), axis=1).astype(np.float32)
     on_finger = cv2.remap(mask.astype(np.uint8), map_cols, map_rows, cv2.INTER_NEAREST,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
-    on_finger &= map_cols >= 0
+    on_finger &= reached[lower] & reached[upper]
 
-    x, y = pixel_grid_mm(mask.shape, pixel_pitch_mm)
-    points = np.stack([x, y, smooth_shape(depth, mask, pixel_pitch_mm=pixel_pitch_mm)], axis=-1).astype(np.float32)
-    positions = cv2.remap(points, map_cols, map_rows, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    x, y = pixel_to_mm(map_cols, map_rows, mask.shape, pixel_pitch_mm)
+    z = cv2.remap(smooth_shape(bands, pixel_pitch_mm=pixel_pitch_mm).astype(np.float32),
+                  (map_cols - bands.left).astype(np.float32), bands.band_rows(map_rows).astype(np.float32),
+                  cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    positions = np.stack([x, y, z], axis=-1).astype(np.float32)
 
-    image_cols = np.where(mask, (u - grid_u[0]) / output_pitch_mm, -1.0).astype(np.float32)
-    image_rows = np.where(mask, ((grid_v[0] - v) / output_pitch_mm)[:, None], -1.0).astype(np.float32)
+    # Back from the image: the bands' u at every pixel of their box, v at every row.
+    box = np.s_[bands.top : min(bands.top + u.shape[0] * bands.factor, mask.shape[0]),
+                bands.left : bands.left + u.shape[1]]
+    inside = mask[box]
+    print_cols = cv2.resize(((u - grid_u[0]) / output_pitch_mm).astype(np.float32),
+                            (u.shape[1], u.shape[0] * bands.factor), interpolation=cv2.INTER_LINEAR)
+    image_cols = np.where(inside, print_cols[: inside.shape[0]], np.float32(-1.0))
+    image_rows = np.where(inside, ((grid_v[0] - v[box[0]]) / output_pitch_mm).astype(np.float32)[:, None],
+                          np.float32(-1.0))
     return PrintGeometry(
         map_cols=map_cols,
         map_rows=map_rows,
@@ -290,6 +427,8 @@ def print_geometry(
         image_rows=image_rows,
         positions_mm=positions,
         pitch_mm=output_pitch_mm,
+        image_box=box,
+        image_shape=mask.shape,
     )
 
 
@@ -342,9 +481,12 @@ def rolled_print(
     else:
         pitch = pixel_pitch_mm
     geometry = print_geometry(depth, mask, pixel_pitch_mm=pitch)
-    sampled = geometry.sample(np.nan_to_num(normals).astype(np.float32), interpolation=cv2.INTER_CUBIC)
+    box = geometry.image_box
+    finite = np.array(normals[box], dtype=np.float32)  # a copy: NaNs are zeroed in place
+    cv2.patchNaNs(finite.reshape(finite.shape[0], -1), 0.0)
+    sampled = geometry.sample(finite, interpolation=cv2.INTER_CUBIC)
     # Print pixels whose interpolation reached off the finger have no trustworthy normal.
-    whole = geometry.sample(mask.astype(np.float32), interpolation=cv2.INTER_CUBIC) > 0.999
+    whole = geometry.sample(mask[box].astype(np.float32), interpolation=cv2.INTER_CUBIC) > 0.999
     length = np.linalg.norm(sampled, axis=-1, keepdims=True)
     sampled = np.where(length > 0.5, sampled / np.maximum(length, 1e-6), 0.0)
     measured = geometry.mask & whole
