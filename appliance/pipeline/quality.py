@@ -36,6 +36,9 @@ class BlockFigures:
 
 # Blocks whose spectra are taken in one batched transform (bounds the batch's memory).
 SPECTRUM_BATCH = 32
+# The ridges' frequency is the spectrum's mean within this factor of its peak's: wide
+# enough for both lobes of a peak split by a minutia, short of the second harmonic.
+PEAK_SPREAD = 1.5
 
 
 def block_figures(
@@ -100,18 +103,29 @@ def _quartiles(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _peak_radii(blocks: np.ndarray, block_px: int) -> np.ndarray:
-    """Radial frequency (cycles a pixel) of each block's spectral peak ``(B,)``, refined by
-    a parabola along the radius through the peak and its neighbours one padded bin further
-    in and out."""
+    """Radial frequency (cycles a pixel) of each block's ridges ``(B,)``: the power-weighted
+    mean radius of its spectrum within ``PEAK_SPREAD`` of the peak's.
+
+    The mean, not the peak: a ridge ending or fork in a block shifts the ridges' phase on
+    one side of it, which splits the spectral peak into two lobes about a bin apart, one
+    each side of the ridges' frequency; the highest of them (even refined by a parabola)
+    is up to half a bin off, 5-12 % at ridge periods of 8-10 pixels in 64-pixel blocks,
+    and which lobe wins flips between two prints of the same skin. Their mean stays on
+    the ridges' frequency, and moves smoothly with it.
+    """
     padded = block_px * 4
     # Ridges closer than 3 pixels or further than a quarter of the block are not ridges:
-    # only the columns of the half-spectrum below a third of a cycle a pixel (and one past,
-    # all zero, for the peak's neighbours) are transformed.
+    # only the columns of the half-spectrum below a third of a cycle a pixel are transformed.
     f_rows = np.fft.fftfreq(padded)
-    f_cols = np.fft.rfftfreq(padded)[: int(np.count_nonzero(np.fft.rfftfreq(padded) < 1.0 / 3.0)) + 1]
+    f_cols = np.fft.rfftfreq(padded)[: int(np.count_nonzero(np.fft.rfftfreq(padded) < 1.0 / 3.0))]
     radius = np.hypot(f_rows[:, None], f_cols[None, :])
     band = (radius > 4.0 / block_px) & (radius < 1.0 / 3.0)
     window = np.outer(np.hanning(block_px), np.hanning(block_px)).astype(np.float32)
+    flat_radius = radius.reshape(1, -1)
+    # The half-spectrum holds one of every pair of opposite frequencies, but both of those
+    # in its first column.
+    weight = np.where(np.arange(len(f_cols)) == 0, np.float32(0.5), np.float32(1.0))[None, :].repeat(padded, 0)
+    weight = weight.reshape(1, -1)
     radii = np.ones(len(blocks))
     for start in range(0, len(blocks), SPECTRUM_BATCH):
         batch = blocks[start : start + SPECTRUM_BATCH]
@@ -120,19 +134,11 @@ def _peak_radii(blocks: np.ndarray, block_px: int) -> np.ndarray:
         along_rows = fft.rfft(centred, n=padded, axis=2, workers=FFT_WORKERS)[:, :, : len(f_cols)]
         transform = fft.fft(along_rows, n=padded, axis=1, workers=FFT_WORKERS)
         spectrum = np.where(band, transform.real**2 + transform.imag**2, np.float32(0.0)).reshape(len(batch), -1)
-        row, col = np.unravel_index(np.argmax(spectrum, axis=1), radius.shape)
-        peak = radius[row, col]
-        unit = np.stack([f_rows[row], f_cols[col]], axis=1) / np.maximum(peak, 1e-12)[:, None]
-        values = []
-        for offset in (-1.0 / padded, 0.0, 1.0 / padded):
-            at = unit * (peak + offset)[:, None]
-            r = np.round(at[:, 0] * padded).astype(int) % padded
-            c = np.minimum(np.round(np.abs(at[:, 1]) * padded).astype(int), radius.shape[1] - 1)
-            values.append(spectrum[np.arange(len(batch)), r * radius.shape[1] + c].astype(np.float64))
-        low, centre, high = values
-        curvature = low - 2 * centre + high
-        shift = np.where(curvature < 0, 0.5 * (low - high) / np.where(curvature < 0, curvature, -1.0), 0.0)
-        radii[start : start + len(batch)] = np.where(peak > 0, peak + np.clip(shift, -0.5, 0.5) / padded, 1.0)
+        peak = flat_radius[0, np.argmax(spectrum, axis=1)]
+        near = (flat_radius > peak[:, None] / PEAK_SPREAD) & (flat_radius < peak[:, None] * PEAK_SPREAD)
+        power = np.where(near, spectrum * weight, 0.0).astype(np.float64)
+        centroid = (power * flat_radius).sum(axis=1) / np.maximum(power.sum(axis=1), 1e-30)
+        radii[start : start + len(batch)] = np.where(peak > 0, centroid, 1.0)
     return radii
 
 
