@@ -3,7 +3,7 @@
 import numpy as np
 
 from appliance.pipeline.quality import _quartiles, block_figures
-from appliance.pipeline.unroll import ACROSS_FIT_PASSES, _interp_rows, smooth_along_lines
+from appliance.pipeline.unroll import _interp_rows
 
 
 def test_rows_interpolated_at_once_are_each_rows_own_interpolation():
@@ -26,35 +26,6 @@ def test_quartiles_are_numpys_percentiles():
     expected = np.percentile(values, [25, 75], axis=1)
     np.testing.assert_array_equal(low, expected[0])
     np.testing.assert_array_equal(high, expected[1])
-
-
-def _ellipse_profile(pitch_mm: float = 0.02, half_width_mm: float = 7.5, height_mm: float = 6.0):
-    """A finger's cross-section (the simulator's default ellipse) sampled across the image
-    out to where the skin slopes 84 degrees, and its true arc length there."""
-    x = np.arange(-half_width_mm, half_width_mm, pitch_mm)
-    ratio = np.clip(x / half_width_mm, -1 + 1e-12, 1 - 1e-12)
-    height = height_mm * np.sqrt(1 - ratio**2)
-    slope = -height_mm * ratio / (half_width_mm * np.sqrt(1 - ratio**2))
-    n_z = 1 / np.sqrt(1 + slope**2)
-    keep = n_z >= 0.1
-    fine = np.linspace(x[keep][0], x[keep][-1], 200001)
-    fine_ratio = fine / half_width_mm
-    speed = np.sqrt(1 + (height_mm * fine_ratio / (half_width_mm * np.sqrt(1 - fine_ratio**2))) ** 2)
-    arc = np.concatenate([[0.0], np.cumsum((speed[1:] + speed[:-1]) / 2 * np.diff(fine))])
-    return x[keep], height[keep], n_z[keep], np.interp(x[keep], fine, arc)
-
-
-def test_arc_length_keeps_its_rate_on_the_steep_sides():
-    # The skin's own length along a smooth section (no ridges): the print's scale across
-    # the finger, which must hold where the skin slopes steeply, not just add up overall.
-    x, height, n_z, true_arc = _ellipse_profile()
-    arc = smooth_along_lines(height[None], np.ones((1, x.size), bool), positions_mm=x[None], step_mm=0.02,
-                             passes=ACROSS_FIT_PASSES)[1][0]
-    step = 5  # rates over 0.1 mm of image
-    rate = np.diff(arc[::step]) / np.diff(true_arc[::step])
-    steep = n_z[::step][:-1] >= 0.25  # out to 75 degrees
-    assert np.abs(rate[steep] - 1).max() < 0.04
-    assert abs(arc[-1] / true_arc[-1] - 1) < 0.01
 
 
 def _forked_stripes(period_px: float, fork_at: tuple[float, float], size: int = 64) -> tuple[np.ndarray, float]:

@@ -35,13 +35,6 @@ from appliance.pipeline.symmetric3 import symmetric_adjugate
 SHAPE_SMOOTHING_MM = 0.25
 # Step along the skin of the smoothing's working grid (a fifth of the smoothing scale).
 SHAPE_STEP_MM = 0.05
-# Across the finger the fit runs twice: first in the arc length of a masked blur of the
-# line (in the image, so near the finger's edge it smooths several times more skin and is
-# far shorter than the skin's arc there), then in the first fit's own arc length. Fitted
-# in the first parameter alone, the arc length's rate was 10-16 % off where the skin
-# slopes 60-75 degrees (too short beyond, too long before: the line's total stays about
-# right), and the print's outer 3 mm 2-4 % too wide; in the second, within 1-4 % and 1 %.
-ACROSS_FIT_PASSES = 2
 # The skin's geometry (arc lengths, the smooth shape) varies over the smoothing scale, not
 # over camera pixels: along the finger it is computed on bands of image rows about this
 # high (a third of the smoothing scale; 4 rows at 1.3 MP, 2 at 0.3 MP) and interpolated
@@ -141,18 +134,18 @@ def _local_quadratic_weights(step_mm: float, sigma_mm: float) -> list[np.ndarray
 
 def smooth_along_lines(
     heights: np.ndarray, valid: np.ndarray, *, positions_mm: np.ndarray, step_mm: float,
-    line_step_mm: float | None = None, sigma_mm: float = SHAPE_SMOOTHING_MM, passes: int = 1,
+    line_step_mm: float | None = None, sigma_mm: float = SHAPE_SMOOTHING_MM,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Each line (axis 1) of a height field smoothed over ``sigma_mm`` of its own arc length,
     and the arc length of the smoothed line.
 
     A Gaussian-weighted local quadratic fit, in a parameter that follows the skin (arc
-    length along the line: of a first masked blur, then of the previous fit, for
-    ``passes`` fits), of the height and of the position along the line: unlike
-    a blur in the image it smooths the same amount of skin on the steep sides as in the
-    middle (where a pixel spans several times more skin), and unlike a masked blur it is
-    not biased where the line ends (a quadratic fits both sides of a point and one side
-    alike). The arc length is that of the fitted curve, from its slopes.
+    length along the line, here of a first masked blur), of the height and of the
+    position along the line: unlike a blur in the image it smooths the same amount of skin
+    on the steep sides as in the middle (where a pixel spans several times more skin), and
+    unlike a masked blur it is not biased where the line ends (a quadratic fits both sides
+    of a point and one side alike). The arc length is that of the fitted curve, from its
+    slopes.
 
     Parameters
     ----------
@@ -182,9 +175,7 @@ def smooth_along_lines(
                           border=cv2.BORDER_CONSTANT).astype(float)[has]
     heights, valid, positions_mm = heights[has], valid[has], positions_mm[has]
     param_mm = _chord_lengths(blurred, valid, positions_mm)
-    for _ in range(passes):
-        fitted_heights, param_mm = _fit_along_lines(heights, valid, positions_mm, param_mm, sigma_mm)
-    smoothed[has], arc[has] = fitted_heights, param_mm
+    smoothed[has], arc[has] = _fit_along_lines(heights, valid, positions_mm, param_mm, sigma_mm)
     return smoothed, arc
 
 
@@ -301,8 +292,7 @@ def skin_coordinates(
     centre_col = int(round(np.average(np.arange(mask.shape[1]), weights=mask.sum(axis=0))))
     along = np.broadcast_to(bands.cols * pixel_pitch_mm, valid.shape)
     u = _monotone(smooth_along_lines(bands.depth, valid, positions_mm=along, step_mm=pixel_pitch_mm,
-                                     line_step_mm=pixel_pitch_mm * bands.factor, passes=ACROSS_FIT_PASSES)[1],
-                  valid, along)
+                                     line_step_mm=pixel_pitch_mm * bands.factor)[1], valid, along)
     u -= u[:, centre_col - bands.left : centre_col - bands.left + 1]
     # The central column bottom to top, against the image's rows, smoothed first along
     # every row (by the same fit, over a strip whose ends barely reach the centre's fit:
