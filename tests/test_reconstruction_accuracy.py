@@ -5,7 +5,7 @@ import pytest
 
 from appliance.config import AppConfig
 from appliance.hardware.simulated import SimulatedWorld
-from appliance.pipeline.evaluate import accuracy_figures
+from appliance.pipeline.evaluate import MODERATE_SLOPE_DEG, accuracy_figures, slope_deg
 from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct
 from appliance.reconstruction.inputs import rig_lights
 from tests.conftest import SMALL_RIG, render_stack
@@ -55,7 +55,11 @@ def test_led_subsets_solve_what_they_light_and_mark_the_rest(leds):
     result = reconstruct(frames[index], rig_lights(config, leds), bit_depth=world.bit_depth, ambient=ambient,
                          pixel_pitch_mm=config.rig.pixel_pitch_mm,
                          settings=ReconstructionSettings(nominal_height_mm=nominal))
-    figures = accuracy_figures(result.normals, result.depth, result.mask, truth, solved=result.confidence > 0)
+    # Judged on the skin sloping under 60°, all of which the mask holds: between 4 or 5
+    # LEDs the steep sides are lit by fewer than three and stay unsolved, and how much of
+    # them the mask holds is the mask's business (tests/test_segmentation_and_print.py).
+    moderate = dict(truth, mask=truth["mask"] & (slope_deg(world.surface.smooth_normals) < MODERATE_SLOPE_DEG))
+    figures = accuracy_figures(result.normals, result.depth, result.mask, moderate, solved=result.confidence > 0)
     assert figures["solved_share"] > 0.8
     assert figures["mean_angular_error_deg"] < 3.0, figures
     unsolved = result.mask & (result.confidence == 0)

@@ -10,7 +10,7 @@ import pytest
 from appliance.config import AppConfig
 from appliance.errors import BadInput, FingerNotDetected
 from appliance.hardware.simulated import SimulatedWorld
-from appliance.pipeline.evaluate import spacing_errors
+from appliance.pipeline.evaluate import MODERATE_SLOPE_DEG, STEEP_SLOPE_DEG, slope_deg, spacing_errors
 from appliance.pipeline.lights import LightSet
 from appliance.pipeline.mask import segment_finger
 from appliance.pipeline.quality import block_figures
@@ -18,7 +18,7 @@ from appliance.pipeline.reconstruct import reconstruct
 from appliance.pipeline.ridges import PPI_500_MM
 from appliance.reconstruction.inputs import rig_lights
 from appliance.storage.formats import png_bytes
-from tests.conftest import render_stack
+from tests.conftest import SMALL_RIG, deep_merge, render_stack
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +50,44 @@ def test_no_finger_is_a_named_failure():
     speck[:, 10:18, 10:18] = 100  # bright, but far too small for a finger
     with pytest.raises(FingerNotDetected, match="no finger detected"):
         segment_finger(speck)
+
+
+def _kept_by_slope(mask: np.ndarray, world) -> tuple[float, float]:
+    """Shares of the truly visible skin sloping under 60° and 60-80° that ``mask`` keeps."""
+    truth = world.surface.mask
+    slope = slope_deg(world.surface.smooth_normals)
+    moderate, steep = truth & (slope < MODERATE_SLOPE_DEG), truth & (slope >= MODERATE_SLOPE_DEG) & (slope <= STEEP_SLOPE_DEG)
+    return (mask & moderate).sum() / moderate.sum(), (mask & steep).sum() / steep.sum()
+
+
+def test_mask_keeps_the_steep_sides_up_to_the_rim(default_capture):
+    world, _, _, _, result = default_capture
+    moderate, steep = _kept_by_slope(result.mask, world)
+    assert moderate > 0.999 and steep > 0.95  # Otsu's threshold alone kept 63 % of the steep skin
+    assert not (result.mask & ~world.surface.mask).any()
+
+
+def test_mask_keeps_dark_skin_on_a_rolled_finger():
+    # Mottled skin (30 % albedo variation) on a finger rolled by 8°: Otsu's threshold
+    # alone lost a tenth of the moderately sloping skin and two thirds of the steep.
+    world = SimulatedWorld.from_config(AppConfig(**deep_merge(SMALL_RIG, {"simulator": {
+        "albedo_variation": 0.3, "roll_deg": 8.0}})))
+    ambient, frames = render_stack(world)
+    mask = segment_finger(np.clip(frames.astype(np.float32) - ambient, 0, None))
+    moderate, steep = _kept_by_slope(mask, world)
+    assert moderate > 0.995 and steep > 0.95
+    assert not (mask & ~world.surface.mask).any()
+
+
+def test_mask_grows_only_into_dim_skin_joined_to_the_finger():
+    lit = np.full((3, 120, 160), 5.0, np.float32)       # dark background
+    lit[:, 20:100, 40:100] = 200.0                      # the finger's confident core
+    lit[:, 20:100, 30:40] = 60.0                        # its steep side: dim, but joined to it
+    lit[:, 30:60, 120:150] = 60.0                       # as dim, apart from it: not the finger
+    lit[:, 70:74, 60:64] = 15.0                         # a dark spot on the skin: a hole, filled
+    mask = segment_finger(lit, rim_px=0)
+    assert mask[25:95, 32:98].all()
+    assert not mask[:, 110:].any() and not mask[:, :29].any() and not mask[:19].any()
 
 
 def test_print_keeps_ridge_spacing_within_5_percent_out_to_the_edges(default_capture):

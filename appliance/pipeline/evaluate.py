@@ -13,6 +13,18 @@ def angular_error_deg(normals: np.ndarray, truth: np.ndarray, mask: np.ndarray) 
     return np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))
 
 
+def slope_deg(normals: np.ndarray) -> np.ndarray:
+    """Slope of the surface, the angle between each normal ``(..., 3)`` and the camera's
+    axis, degrees ``(...)`` float64."""
+    return np.degrees(np.arccos(np.clip(normals[..., 2], -1.0, 1.0)))
+
+
+# Skin sloping less than this every finger mask holds; skin sloping from it up to the
+# nail edge (80°) is where masks differ, judged on its own.
+MODERATE_SLOPE_DEG = 60.0
+STEEP_SLOPE_DEG = 80.0
+
+
 def depth_error(depth: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Depth minus truth on ``mask`` after removing the mean offset, ``(M,)`` float64."""
     difference = depth[mask].astype(float) - truth[mask].astype(float)

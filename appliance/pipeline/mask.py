@@ -14,32 +14,90 @@ def largest_component(mask: np.ndarray) -> np.ndarray:
     if count <= 1:
         return np.zeros(mask.shape, dtype=bool)
     largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    # Holes are background that does not reach the border: flood the background from a
-    # one-pixel frame around the image (it joins every piece that touches the border), and
-    # what stays unflooded is the region or a hole in it. One pass, no second labelling.
-    region = cv2.copyMakeBorder(cv2.compare(labels, largest, cv2.CMP_EQ), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
-    cv2.floodFill(region, None, (0, 0), _FLOODED, flags=4)
-    return region[1:-1, 1:-1] != _FLOODED
+    return filled(cv2.compare(labels, largest, cv2.CMP_EQ)) > 0
 
 
-_FLOODED = 128  # the region is 255, the background 0 until flooded
+def filled(region: np.ndarray) -> np.ndarray:
+    """``region`` ``(H, W)`` uint8 (nonzero inside) with its holes filled, uint8 0/255.
+
+    Holes are background that does not reach the border: flood the background from a
+    one-pixel frame around the image (it joins every piece that touches the border), and
+    what stays unflooded is the region or a hole in it. One pass, no labelling.
+    """
+    framed = cv2.copyMakeBorder(region, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    cv2.floodFill(framed, None, (0, 0), _FLOODED, flags=4)
+    return cv2.compare(framed[1:-1, 1:-1], _FLOODED, cv2.CMP_NE)
 
 
-def segment_finger(lit: np.ndarray, *, rim_px: int = 3, min_area_fraction: float = 0.02) -> np.ndarray:
+def flooded_from(region: np.ndarray, seed: tuple[int, int]) -> np.ndarray:
+    """The 4-connected part of ``region`` ``(H, W)`` uint8 0/255 that holds ``seed``
+    ``(x, y)``, uint8 0/255; ``region`` is overwritten."""
+    cv2.floodFill(region, None, seed, _FLOODED, flags=4)
+    return cv2.compare(region, _FLOODED, cv2.CMP_EQ)
+
+
+_FLOODED = 128  # regions are 255, the background 0 until flooded
+
+
+def deepest_point(region: np.ndarray, *, step: int = 4) -> tuple[tuple[int, int], float]:
+    """The point of ``region`` ``(H, W)`` uint8 furthest from its edge, ``(x, y)``, and
+    that distance in pixels: the centre and radius of the largest disc inside it, the
+    finger's half-width whichever way it lies. Measured on every ``step``-th row and column
+    (a sixteenth of the pixels), which is exact to ``step`` pixels; the image's border
+    does not count as an edge (a finger runs out of the frame)."""
+    coarse = np.ascontiguousarray(region[::step, ::step])
+    _, radius, _, (x, y) = cv2.minMaxLoc(cv2.distanceTransform(coarse, cv2.DIST_L2, 3))
+    if radius <= 0:
+        raise FingerNotDetected("no finger detected: nothing stands out from the background")
+    return (x * step, y * step), step * radius
+
+
+def class_levels(histogram: np.ndarray, threshold: float) -> tuple[float, float]:
+    """Median grey levels at and below ``threshold`` and above it, of a 256-bin ``histogram``."""
+    cumulative = np.cumsum(histogram)
+    below = cumulative[int(threshold)]
+    middle = below + (cumulative[-1] - below) / 2.0
+    return float(np.searchsorted(cumulative, below / 2.0)), float(np.searchsorted(cumulative, middle))
+
+
+def segment_finger(
+    lit: np.ndarray,
+    *,
+    rim_px: int | None = None,
+    weak_fraction: float = 0.2,
+    rim_fraction: float = 0.007,
+    min_area_fraction: float = 0.02,
+) -> np.ndarray:
     """Finger mask from ambient-subtracted frames.
 
     The brightest value over the LEDs separates skin from background: every skin pixel
     faces some LED closely, the background is darker, further away and shadowed by the
-    finger. Otsu's threshold on it, the largest region with holes filled, an opening that
-    removes one-pixel spurs (they slow integration and carry no ridge), and an erosion away
-    from the shadowed rim.
+    finger. Otsu's threshold on it finds the finger's confident core, but skin sloping
+    60-80° and skin of low albedo fall below that threshold though they are far brighter
+    than the background. So the mask grows from the core (from its deepest point) into
+    every joined pixel brighter than the background by ``weak_fraction`` of the skin's
+    contrast (hysteresis), fills its holes, opens away one-pixel spurs (they slow
+    integration and carry no ridge) and is eroded away from the rim. Skin that fewer than
+    three LEDs light stays in the mask: the solve marks it unsolved, and the verdict
+    counts it.
+
+    The rim is the skin sloping more than about 80°: lit by few LEDs, blurred with the
+    background, its normals several degrees off, and beyond the nail edge that a rolled
+    print reaches. On a finger's roughly elliptic cross-section it is a band whose width is
+    a fixed share of the finger's half-width (about 0.05 mm of 7.5 mm), so the erosion is
+    ``rim_fraction`` of the half-width in pixels unless ``rim_px`` fixes it.
 
     Parameters
     ----------
     lit : (K, H, W) float
         Frames with ambient subtracted (any scale).
-    rim_px : int
-        Erosion away from the silhouette, whose rim is shadowed under most LEDs.
+    rim_px : int, optional
+        Erosion away from the silhouette, pixels; by default from the finger's size.
+    weak_fraction : float
+        The mask takes the pixels joined to the core that are above ``background +
+        weak_fraction * (skin - background)``, from the median levels of the two Otsu classes.
+    rim_fraction : float
+        Rim width as a fraction of the finger's half-width (its largest inscribed radius).
     min_area_fraction : float
         A region smaller than this fraction of the image is not a finger.
 
@@ -56,17 +114,26 @@ def segment_finger(lit: np.ndarray, *, rim_px: int = 3, min_area_fraction: float
     top = float(np.percentile(brightness[::2, ::2], 99.5))  # a quarter of the pixels fixes the scale
     if top <= 0:
         raise FingerNotDetected("the frames are dark: no finger in view")
-    scaled = np.clip(brightness / top * 255.0, 0, 255).astype(np.uint8)
-    threshold, _ = cv2.threshold(scaled, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    region = largest_component(scaled > threshold).astype(np.uint8)
-    opening = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
-    region = cv2.morphologyEx(region, cv2.MORPH_OPEN, opening)
+    scaled = cv2.convertScaleAbs(brightness, alpha=255.0 / top)  # rounded, saturating at 255
+    histogram = cv2.calcHist([scaled], [0], None, [256], [0, 256]).ravel()
+    threshold, core = cv2.threshold(scaled, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    background, skin = class_levels(histogram, threshold)
+    core_seed, _ = deepest_point(core)
+    # Never above Otsu's threshold: the core must lie inside the grown region.
+    weak = min(threshold, background + weak_fraction * (skin - background))
+    region = filled(flooded_from(cv2.compare(scaled, weak, cv2.CMP_GT), core_seed))
+    region = cv2.morphologyEx(region, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    seed, half_width = deepest_point(region)
+    if rim_px is None:
+        rim_px = max(1, round(rim_fraction * half_width))
     if rim_px > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rim_px + 1, 2 * rim_px + 1))
-        region = cv2.erode(region, kernel)
-    region = largest_component(region > 0)
-    if region.sum() < min_area_fraction * region.size:
+        # The erosion may cut off slivers: keep the part around the deepest point (it cannot
+        # make holes: what it removes touches the background outside).
+        region = flooded_from(cv2.erode(region, kernel), seed)
+    mask = region > 0
+    if mask.sum() < min_area_fraction * mask.size:
         raise FingerNotDetected(
-            f"no finger detected: the brightest region covers {100 * region.mean():.1f} % of the image"
+            f"no finger detected: the brightest region covers {100 * mask.mean():.1f} % of the image"
         )
-    return region
+    return mask
