@@ -468,6 +468,20 @@ class RolledPrint:
     figures: dict
 
 
+def without_specks(usable: np.ndarray) -> np.ndarray:
+    """The largest 8-connected part of ``usable`` ``(h, w)`` bool.
+
+    Beyond the unresolved band at a finger's steep edge, specks of resolved skin are
+    fragments of ridge that a minutiae extractor reads as endings (NFIQ 2 of the small
+    rig's prints fell by 4, median of 12 captures). An opening instead also thinned the
+    print's own edge and cost 8 points of NFIQ 2 at 1.3 MP.
+    """
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(usable.astype(np.uint8), connectivity=8)
+    if count <= 2:
+        return usable
+    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
 def rolled_print(
     normals: np.ndarray, depth: np.ndarray, mask: np.ndarray, *, pixel_pitch_mm: float | None
 ) -> RolledPrint:
@@ -502,7 +516,7 @@ def rolled_print(
     along_cols, along_rows = relief_slopes(sampled, geometry.positions_mm, measured, pitch_mm=geometry.pitch_mm)
     relief = integrate_band(along_cols, along_rows, pitch_mm=geometry.pitch_mm, band_mm=RIDGE_BAND_MM)
     projected_px = NOMINAL_RIDGE_PERIOD_MM / geometry.pitch_mm * geometry.image_px_per_print_px()
-    usable = measured & (projected_px >= MIN_PROJECTED_PERIOD_PX)
+    usable = without_specks(measured & (projected_px >= MIN_PROJECTED_PERIOD_PX))
     image = contact_print(relief, usable, pitch_mm=geometry.pitch_mm)
     ridges = geometry.to_image(image)
     ridges = np.where(mask, ridges, 255).astype(np.uint8)
