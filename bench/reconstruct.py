@@ -6,8 +6,11 @@ Run from the repository root::
     .venv/bin/python -m bench.reconstruct --sizes 0.3     # quicker
 
 For every scene and size it prints the mean and median angular error of the normals
-against the simulator's truth, the depth error (RMS after removing the constant, in
-micrometres), the ridge-spacing error in the 500 ppi print (median and worst usable
+against the simulator's truth and the depth error (RMS after removing the constant, in
+micrometres) on the skin sloping under 60° (all of which every mask holds, so that a
+wider mask is judged on the same pixels), the same mean over all the skin the mask holds
+("all mean"), the share of the skin sloping 60-80° that the mask holds and its mean error,
+the ridge-spacing error in the 500 ppi print (median and worst usable
 block), per-stage times (medians over repeats; "samples" is the gather of the masked
 pixels' values, which the baseline below takes untimed) and the peak memory of one
 reconstruction (tracemalloc, numpy's allocations included). The baseline, measured in
@@ -30,7 +33,14 @@ from threadpoolctl import threadpool_limits
 
 from appliance.config import AppConfig
 from appliance.hardware.simulated import SimulatedWorld
-from appliance.pipeline.evaluate import angular_error_deg, depth_error, spacing_errors
+from appliance.pipeline.evaluate import (
+    MODERATE_SLOPE_DEG,
+    STEEP_SLOPE_DEG,
+    angular_error_deg,
+    depth_error,
+    slope_deg,
+    spacing_errors,
+)
 from appliance.pipeline.lambertian import plain_least_squares
 from appliance.pipeline.quality import block_figures
 from appliance.camera_frame import pixel_grid_mm
@@ -117,10 +127,16 @@ def run(scene_name: str, size: str, repeats: int) -> dict:
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
 
+    # Judged by the true slope of the skin, so that masks of different extent compare
+    # like with like: the steep skin a mask gains has its own, larger errors.
     common = result.mask & truth["mask"]
-    robust = angular_error_deg(result.normals, truth["normals"], common)
-    plain = angular_error_deg(baseline_normals, truth["normals"], common)
-    depth_um = 1000 * np.sqrt(np.mean(depth_error(result.depth, truth["depth"], common) ** 2))
+    slope = slope_deg(world.surface.smooth_normals)
+    moderate = common & (slope < MODERATE_SLOPE_DEG)
+    steep_skin = truth["mask"] & (slope >= MODERATE_SLOPE_DEG) & (slope <= STEEP_SLOPE_DEG)
+    robust = angular_error_deg(result.normals, truth["normals"], moderate)
+    plain = angular_error_deg(baseline_normals, truth["normals"], moderate)
+    steep = angular_error_deg(result.normals, truth["normals"], common & steep_skin)
+    depth_um = 1000 * np.sqrt(np.mean(depth_error(result.depth, truth["depth"], moderate) ** 2))
     blocks = block_figures(result.fingerprint, result.fingerprint < 255, pitch_mm=PPI_500_MM)
     truth_print = world.truth_print()
     spacing = np.abs(spacing_errors(result.fingerprint, result.fingerprint < 255, truth_print.image,
@@ -135,6 +151,9 @@ def run(scene_name: str, size: str, repeats: int) -> dict:
         "median_deg": float(np.median(robust)),
         "plain_mean_deg": float(plain.mean()),
         "plain_median_deg": float(np.median(plain)),
+        "all_mean_deg": float(angular_error_deg(result.normals, truth["normals"], common).mean()),
+        "steep_kept": float((common & steep_skin).sum() / steep_skin.sum()),
+        "steep_mean_deg": float(steep.mean()) if steep.size else float("nan"),
         "depth_rms_um": float(depth_um),
         "spacing_median_pct": float(np.median(spacing)) if spacing.size else float("nan"),
         "spacing_max_pct": float(spacing.max()) if spacing.size else float("nan"),
@@ -150,13 +169,17 @@ def run(scene_name: str, size: str, repeats: int) -> dict:
 
 def print_tables(rows: list[dict]) -> None:
     print("\nAccuracy against the simulator's ground truth (robust pipeline vs plain least squares)")
+    print("(mean, median, plain, depth: skin sloping under 60°; all mean: all the skin in the mask;"
+          " 60-80°: the share of that skin in the mask, and its mean error)")
     header = (f"{'scene':<12}{'MP':>5}{'mean deg':>10}{'median':>8}{'plain mean':>12}{'plain med':>11}"
-              f"{'ratio':>7}{'depth um':>10}{'spacing med %':>15}{'max %':>7}{'usable mm2':>12}")
+              f"{'ratio':>7}{'all mean':>10}{'60-80 kept':>12}{'60-80 deg':>11}{'depth um':>10}"
+              f"{'spacing med %':>15}{'max %':>7}{'usable mm2':>12}")
     print(header)
     print("-" * len(header))
     for r in rows:
         print(f"{r['scene']:<12}{r['size']:>5}{r['mean_deg']:>10.2f}{r['median_deg']:>8.2f}{r['plain_mean_deg']:>12.2f}"
-              f"{r['plain_median_deg']:>11.2f}{r['mean_deg'] / r['plain_mean_deg']:>7.2f}{r['depth_rms_um']:>10.1f}"
+              f"{r['plain_median_deg']:>11.2f}{r['mean_deg'] / r['plain_mean_deg']:>7.2f}{r['all_mean_deg']:>10.2f}"
+              f"{r['steep_kept']:>12.2f}{r['steep_mean_deg']:>11.2f}{r['depth_rms_um']:>10.1f}"
               f"{r['spacing_median_pct']:>15.2f}{r['spacing_max_pct']:>7.2f}{r['usable_area_mm2']:>12.0f}")
     stage_names = sorted({name for r in rows for name in r["stages_s"]},
                          key=["mask", "near_light", "samples", "normals", "integration", "ridges"].index)
