@@ -65,6 +65,8 @@ def test_gain_maps_divide_the_frames(tmp_path):
     settings = reconstruction_settings(designed.pipeline)
     plain = run_pipeline(capture_data(captured, designed), settings)
     flat = run_pipeline(capture_data(captured, designed, record), settings)
-    both = plain.mask & flat.mask
+    # Solved in both: skin lit by fewer than three LEDs (a few pixels of the steep rim)
+    # has no albedo of its own (0).
+    both = plain.mask & flat.mask & (plain.confidence > 0) & (flat.confidence > 0)
     ratio = np.median(flat.albedo[both] / plain.albedo[both])
     assert abs(ratio - 0.5) < 0.01
