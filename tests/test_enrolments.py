@@ -13,9 +13,10 @@ from tests.inprocess_server import build_service, serving
 from tests.service_process import wait_for_job
 
 SUBJECT = "enrol-5b21"
-# The limit that tests/test_interchange_quality.py finds between a sharp small-rig print
-# (NFIQ 2 about 55) and a 0.3 mm-blurred one (about 38).
-LIMITS = {"quality": {"min_nfiq2": 45}}
+# Between this test's sharp small-rig prints (NFIQ 2 44-47 since the mask reaches the
+# steep sides, where at 0.064 mm a pixel most of that skin is unresolved; 49-53 before)
+# and its 0.3 mm-blurred one (25; 38 before).
+LIMITS = {"quality": {"min_nfiq2": 40}}
 BLUR = {"simulator": {"subsurface_blur_mm": 0.3}}
 
 
