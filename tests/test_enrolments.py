@@ -13,9 +13,9 @@ from tests.inprocess_server import build_service, serving
 from tests.service_process import wait_for_job
 
 SUBJECT = "enrol-5b21"
-# Between this test's sharp small-rig prints (NFIQ 2 44-47 since the mask reaches the
-# steep sides, where at 0.064 mm a pixel most of that skin is unresolved; 49-53 before)
-# and its 0.3 mm-blurred one (25; 38 before).
+# Between this test's sharp small-rig prints (NFIQ 2 46-50 since the mask reaches the
+# steep sides, where at 0.064 mm a pixel most of that skin is unresolved; 49-53 before,
+# on the earlier patterns) and its 0.3 mm-blurred one (22; 38 before).
 LIMITS = {"quality": {"min_nfiq2": 40}}
 BLUR = {"simulator": {"subsurface_blur_mm": 0.3}}
 
