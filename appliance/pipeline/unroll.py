@@ -344,15 +344,12 @@ class PrintGeometry:
         return self.mask.shape  # type: ignore[return-value]
 
     def sample(self, image: np.ndarray, *, interpolation: int = cv2.INTER_LINEAR, fill: float = 0.0) -> np.ndarray:
-        """``image`` resampled onto the print grid, ``fill`` off the finger: an image of the
-        camera's grid (H, W[, C]), or of its ``image_box`` alone (the box cut out of one)."""
+        """``image`` of the camera's ``image_box`` (h_box, w_box[, C]), cut out of a frame,
+        resampled onto the print grid, ``fill`` off the finger."""
+        if image.shape[:2] != self.image_cols.shape:
+            raise ValueError(f"an image of {image.shape[:2]} is not of the finger's box {self.image_cols.shape}")
         rows, cols = self.image_box
-        if image.shape[:2] != self.image_shape:
-            if image.shape[:2] != self.image_cols.shape:
-                raise ValueError(f"an image of {image.shape[:2]} is neither of the camera's grid nor of its box")
-            map_cols, map_rows = self.map_cols - np.float32(cols.start), self.map_rows - np.float32(rows.start)
-        else:
-            map_cols, map_rows = self.map_cols, self.map_rows
+        map_cols, map_rows = self.map_cols - np.float32(cols.start), self.map_rows - np.float32(rows.start)
         sampled = cv2.remap(image, map_cols, map_rows, interpolation, borderMode=cv2.BORDER_CONSTANT,
                             borderValue=fill)
         keep = self.mask if sampled.ndim == 2 else self.mask[..., None]
