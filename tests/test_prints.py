@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pytest
 
@@ -10,7 +11,7 @@ from appliance.hardware.simulated import SimulatedWorld
 from appliance.pipeline.evaluate import on_truth_grid, register_print, spacing_errors
 from appliance.pipeline.quality import block_figures
 from appliance.pipeline.reconstruct import reconstruct
-from appliance.pipeline.ridges import PPI_500_MM
+from appliance.pipeline.ridges import EDGE_FADE_MM, PPI_500_MM, contact_print
 from appliance.pipeline.unroll import rolled_print
 from appliance.reconstruction.inputs import rig_lights
 from appliance.simulation.finger import finger_pattern, make_finger, truth_print
@@ -89,9 +90,12 @@ def test_a_steep_sided_finger_keeps_ridge_contrast_to_its_edges():
     placed = _agreement(result.fingerprint, usable, truth)
     covered = np.isfinite(placed)
     columns = np.flatnonzero(covered.any(axis=0))
-    band = int(round(2.5 / PPI_500_MM))  # the print's outer 2.5 mm on either side
+    # The print's outer 2.5 mm on either side, inside the fade to white that its last
+    # EDGE_FADE_MM has on purpose, as the truth print's has.
+    fade, band = int(round(EDGE_FADE_MM / PPI_500_MM)), int(round(2.5 / PPI_500_MM))
     cols = np.arange(truth.image.shape[1])[None, :]
-    outer = truth.mask & ((cols < columns[0] + band) | (cols > columns[-1] - band))
+    inside = cv2.distanceTransform(covered.astype(np.uint8), cv2.DIST_L2, 5) > fade
+    outer = truth.mask & inside & ((cols < columns[0] + fade + band) | (cols > columns[-1] - fade - band))
     middle = truth.mask & (np.abs(cols - columns.mean()) < band)
     assert _correlation(placed, truth.image, outer) > 0.6
     assert _correlation(placed, truth.image, outer) > 0.75 * _correlation(placed, truth.image, middle)
@@ -116,3 +120,19 @@ def test_no_pixel_pitch_or_too_little_skin_gives_no_print_and_says_why():
     small = rolled_print(normals, depth, sliver, pixel_pitch_mm=PITCH)
     assert small.image is None and small.figures["reason"] == "usable_area_too_small"
     assert "mm2" in small.figures["detail"]
+
+
+def test_the_print_fades_to_white_at_its_edge_as_a_rolled_print_does():
+    """A hard cut where the usable skin ends reads as a row of ridge endings; the print's
+    ridges fade out over its last EDGE_FADE_MM instead, and are full strength inside it."""
+    rows, cols = np.mgrid[0:200, 0:200]
+    relief = np.sin(2 * np.pi * cols * PPI_500_MM / 0.45)
+    usable = np.zeros((200, 200), dtype=bool)
+    usable[20:180, 20:180] = True
+    image = contact_print(relief, usable, pitch_mm=PPI_500_MM).astype(float)
+    fade_px = int(round(EDGE_FADE_MM / PPI_500_MM))
+    edge_band = image[20:180, 20:22]
+    inner_band = image[60:140, 20 + fade_px + 2 : 180 - fade_px - 2]
+    assert edge_band.min() > 230  # within 0.1 mm of the edge: almost white
+    assert inner_band.min() < 60 and inner_band.max() > 195  # full ridge contrast inside
+    assert (image[~usable] == 255).all()

@@ -35,6 +35,10 @@ MAX_RELIEF_SLOPE = 1.0
 CONTRAST_WINDOW_MM = 1.0
 # Relief over its local RMS is squashed by tanh(gain * x): near-sinusoidal ridges, dark to their ends.
 CONTRAST_GAIN = 0.7
+# Where the usable skin ends the print fades to white over this much skin, as a rolled
+# contact print does where the skin leaves the platen: a hard cut along the steep sides'
+# ragged edge is read by a minutiae extractor as a row of ridge endings.
+EDGE_FADE_MM = 1.0
 
 
 # Past this sigma a blur runs on a decimated image: the result is smooth at the scale of
@@ -174,8 +178,11 @@ def dominant_period_px(normals: np.ndarray, mask: np.ndarray) -> float:
 
 def contact_print(relief: np.ndarray, usable: np.ndarray, *, pitch_mm: float) -> np.ndarray:
     """8-bit print ``(h, w)`` uint8: ridges dark on white, contrast normalised over
-    ``CONTRAST_WINDOW_MM`` so that every ridge is as dark as on a contact print; 255 off
-    ``usable``."""
+    ``CONTRAST_WINDOW_MM`` so that every ridge is as dark as on a contact print, fading to
+    white over the last ``EDGE_FADE_MM`` of ``usable``; 255 off ``usable``."""
     local_rms = np.sqrt(masked_blur(relief.astype(np.float32) ** 2, usable, CONTRAST_WINDOW_MM / pitch_mm))
     normalised = np.tanh(CONTRAST_GAIN * relief / np.maximum(local_rms, 1e-12))
-    return np.where(usable, np.clip(128.0 - 100.0 * normalised, 0, 255), 255).astype(np.uint8)
+    inside_mm = cv2.distanceTransform(np.pad(usable, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1] * pitch_mm
+    fade = np.clip(inside_mm / EDGE_FADE_MM, 0.0, 1.0)
+    fade = fade * fade * (3.0 - 2.0 * fade)  # smooth at both ends of the fade
+    return np.where(usable, np.clip(255.0 - fade * (127.0 + 100.0 * normalised), 0, 255), 255).astype(np.uint8)
