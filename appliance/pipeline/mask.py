@@ -8,13 +8,18 @@ import numpy as np
 from appliance.errors import FingerNotDetected
 
 
-def largest_component(mask: np.ndarray) -> np.ndarray:
-    """The largest 4-connected region of ``mask`` with its holes filled, ``(H, W)`` bool."""
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4)
+def largest_part(mask: np.ndarray, *, connectivity: int) -> np.ndarray:
+    """The largest ``connectivity``-connected (4 or 8) part of ``mask`` ``(H, W)``, bool;
+    all False if ``mask`` is."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=connectivity)
     if count <= 1:
         return np.zeros(mask.shape, dtype=bool)
-    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    return filled(cv2.compare(labels, largest, cv2.CMP_EQ)) > 0
+    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
+def largest_component(mask: np.ndarray) -> np.ndarray:
+    """The largest 4-connected region of ``mask`` with its holes filled, ``(H, W)`` bool."""
+    return filled(largest_part(mask, connectivity=4).astype(np.uint8)) > 0
 
 
 def filled(region: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from appliance.camera_frame import pixel_to_mm
+from appliance.pipeline.mask import largest_part
 from appliance.pipeline.ridges import (
     MIN_PROJECTED_PERIOD_PX,
     NOMINAL_RIDGE_PERIOD_MM,
@@ -121,7 +122,12 @@ def _chord_lengths(heights: np.ndarray, valid: np.ndarray, positions: np.ndarray
     ``(positions, heights)``; a flat step off ``valid``."""
     run = np.diff(positions, axis=1)
     rise = np.where(valid[:, 1:] & valid[:, :-1], np.diff(heights, axis=1), 0.0)
-    return np.concatenate([np.zeros((heights.shape[0], 1)), np.cumsum(np.hypot(run, rise), axis=1)], axis=1)
+    return _running_sum(np.hypot(run, rise))
+
+
+def _running_sum(steps: np.ndarray) -> np.ndarray:
+    """Cumulative sums ``(lines, n + 1)`` of ``steps`` ``(lines, n)`` along each line, from 0."""
+    return np.concatenate([np.zeros((steps.shape[0], 1)), np.cumsum(steps, axis=1)], axis=1)
 
 
 def _local_quadratic_weights(step_mm: float, sigma_mm: float) -> list[np.ndarray]:
@@ -205,8 +211,7 @@ def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.nd
 
     (height_value, height_slope), (_, position_slope) = fitted(heights), fitted(positions_mm)
     speed = np.where(inside, np.hypot(height_slope, position_slope), 0.0)
-    grid_arc = np.concatenate([np.zeros((len(heights), 1)), np.cumsum((speed[:, 1:] + speed[:, :-1]) / 2, axis=1)],
-                              axis=1) * SHAPE_STEP_MM
+    grid_arc = _running_sum((speed[:, 1:] + speed[:, :-1]) / 2) * SHAPE_STEP_MM
     # Back from the uniform grid to the samples: a fractional index into it.
     index = np.clip((param_mm - first[:, None]) / SHAPE_STEP_MM, 0.0, count - 1.0)
     lower = np.minimum(index.astype(int), max(count - 2, 0))
@@ -247,7 +252,7 @@ def _monotone(arc_mm: np.ndarray, valid: np.ndarray, positions_mm: np.ndarray) -
     """Arc lengths ``(lines, n)`` on ``valid`` continued off it by the image's own steps
     (``positions_mm``), so that every line's coordinate rises from 0 at its first sample."""
     steps = np.where(valid[:, 1:] & valid[:, :-1], np.diff(arc_mm, axis=1), np.diff(positions_mm, axis=1))
-    return np.concatenate([np.zeros((arc_mm.shape[0], 1)), np.cumsum(steps, axis=1)], axis=1)
+    return _running_sum(steps)
 
 
 def smooth_shape(bands: SkinBands, *, pixel_pitch_mm: float) -> np.ndarray:
@@ -473,10 +478,7 @@ def without_specks(usable: np.ndarray) -> np.ndarray:
     rig's prints fell by 4, median of 12 captures). An opening instead also thinned the
     print's own edge and cost 8 points of NFIQ 2 at 1.3 MP.
     """
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(usable.astype(np.uint8), connectivity=8)
-    if count <= 2:
-        return usable
-    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return largest_part(usable, connectivity=8)
 
 
 def rolled_print(
