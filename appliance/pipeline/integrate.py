@@ -348,19 +348,25 @@ def integrate_gradients(
     mask = np.asarray(mask, dtype=bool)
     if mask.sum() < 2:
         raise BadInput("the mask has fewer than 2 pixels: nothing to integrate")
+    grid = MaskedGrid.around(mask)
     if method in ("dct-pcg", "preview"):
-        grid = MaskedGrid.around(mask)
         solution = _dct_solution(grid, p, q, mask, pixel_pitch=pixel_pitch, method=method,
                                  depth_tolerance=depth_tolerance, start=None if initial is None else grid.crop(initial))
-        out = np.full(mask.shape, np.nan) if out is None else out
-        # The level in double precision, after the single-precision solve.
-        return grid.uncrop(solution, out, grid.mean(solution) if level == "mean" else grid.median(solution))
-    grid = MaskedGrid.around(mask)
-    rhs = _right_side(grid, p, q, pixel_pitch)
+    else:
+        solution = _reference_solution(grid, p, q, pixel_pitch=pixel_pitch, method=method)
+    out = np.full(mask.shape, np.nan) if out is None else out
+    # The level in double precision, after the (single-precision) solve.
+    return grid.uncrop(solution, out, grid.mean(solution) if level == "mean" else grid.median(solution))
+
+
+def _reference_solution(grid: MaskedGrid, p: np.ndarray, q: np.ndarray, *, pixel_pitch: float,
+                        method: str) -> np.ndarray:
+    """The sparse system's depth by a direct solve or multigrid, on ``grid``'s padded
+    rectangle (float64, zero off the mask, any constant): the references for CG."""
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    matrix, vector = masked_system(grid, rhs)
+    matrix, vector = masked_system(grid, _right_side(grid, p, q, pixel_pitch))
     # A tiny diagonal shift makes the singular Laplacian definite for the textbook solvers.
     matrix = (matrix + sp.identity(matrix.shape[0], format="csr") * 1e-9).tocsr()
     if method == "direct":
@@ -372,8 +378,7 @@ def integrate_gradients(
         values = hierarchy.solve(vector, tol=REFERENCE_TOLERANCE, accel="cg", maxiter=200)
     solution = np.zeros(grid.mask.shape)
     solution[grid.mask] = values
-    out = np.full(mask.shape, np.nan) if out is None else out
-    return grid.uncrop(solution, out, values.mean() if level == "mean" else np.median(values))
+    return solution
 
 
 def integrate_normals(
