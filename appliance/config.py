@@ -683,12 +683,12 @@ def _is_structured(kind: Any) -> bool:
     return isinstance(kind, type) and issubclass(kind, (BaseModel, list, tuple, dict, set, frozenset))
 
 
-def _merged(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     """``base`` with ``override``'s values in place, mappings merged key by key."""
     merged = dict(base)
     for key, value in override.items():
         old = merged.get(key)
-        merged[key] = _merged(old, value) if isinstance(old, dict) and isinstance(value, dict) else value
+        merged[key] = deep_merge(old, value) if isinstance(old, dict) and isinstance(value, dict) else value
     return merged
 
 
@@ -723,7 +723,7 @@ def load_config(explicit: str | os.PathLike[str] | None = None) -> tuple[AppConf
         raise ConfigError(f"unknown configuration key in the environment: {', '.join(unknown)} "
                           f"(overrides are {ENVIRONMENT_PREFIX}<SECTION>__<KEY>, e.g. APPLIANCE_API__PORT)")
     # The environment overrides the file, as an operator expects of a systemd drop-in.
-    data = _merged(_read_yaml(text, source), overrides)
+    data = deep_merge(_read_yaml(text, source), overrides)
     try:
         config = AppConfig(**data)
     except ValidationError as exc:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from appliance.config import AppConfig
+from appliance.config import AppConfig, deep_merge
 
 # A small rig keeps tests quick while ridges still span several pixels (0.45 mm at 0.064 mm).
 SMALL_RIG = {
@@ -17,13 +17,6 @@ SMALL_RIG = {
     "rig": {"pixel_pitch_mm": 0.064},
     "simulator": {"finger_width_mm": 12.0, "tip_offset_mm": 2.0},
 }
-
-
-def deep_merge(base: dict, extra: dict) -> dict:
-    merged = dict(base)
-    for key, value in extra.items():
-        merged[key] = deep_merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
-    return merged
 
 
 def private_state(folder: Path) -> dict:
