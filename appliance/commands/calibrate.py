@@ -43,7 +43,7 @@ from appliance.reconstruction.inputs import CALIBRATION_FOLDER, check_calibratio
 from appliance.storage.calibration import CalibrationStore
 from appliance.simulation import targets
 from appliance.simulation.render import expose
-from appliance.storage.capture_folder import read_image
+from appliance.storage.capture_folder import read_image, read_images
 
 
 def parse_corners(text: str) -> tuple[int, int]:
@@ -105,7 +105,7 @@ def read_led_folder(folder: Path, led_count: int, bit_depth: int,
         raise BadInput(f"{folder} is not a folder")
     what = what or folder.name
     names = [f"led{n}.png" for n in range(1, led_count + 1)]
-    images = [read_image(folder / name, what=what) for name in names]
+    images = read_images([(folder / name, what) for name in names])
     ambient = read_image(folder / "ambient.png", what=what) if (folder / "ambient.png").exists() else None
     for name, image in zip(names + ["ambient.png"], images + [ambient]):
         if image is None:
