@@ -155,6 +155,7 @@ pipeline:
   nominal_height_mm: 0.0     # finger rest height; the start of the residual fit
   depth_anchor: residual     # residual | nominal
   integration: dct-pcg       # dct-pcg | preview | multigrid | direct
+  threads: 0                 # threads of the reconstruction; 0: one per core the process may use
   max_leds: 64               # folders with more LED images are refused before any is read
 
 # The verdict on every print (quality.verdict: accept, or retry with named reasons).

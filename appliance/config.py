@@ -441,6 +441,10 @@ class PipelineConfig(Section):
     integration: Literal["dct-pcg", "preview", "multigrid", "direct"] = Field(
         "dct-pcg", description="Normal integration solver; preview is fastest and micrometres off."
     )
+    threads: int = Field(
+        0, ge=0, le=64,
+        description="Threads the reconstruction runs its blocks of pixels and rows on; 0: one per core it may use.",
+    )
     max_leds: int = Field(
         64, ge=3, le=1024,
         description="Most LED images a capture or DiLiGenT folder may have; more are refused before any is read.",

@@ -13,6 +13,7 @@ import functools
 
 import numpy as np
 
+from appliance.pipeline import parallel
 from appliance.pipeline.symmetric3 import symmetric_adjugate
 
 MIN_LIGHTS = 3
@@ -95,7 +96,7 @@ class PixelSolution:
         rho = self.albedo
         return self.scaled_normals / np.maximum(rho, np.finfo(rho.dtype).tiny)[:, None]
 
-    @property
+    @functools.cached_property
     def lights_used(self) -> np.ndarray:
         return counts(self.valid).astype(np.int64) * self.solved
 
@@ -410,7 +411,8 @@ def solve_lambertian(
         and solves again. A pixel whose refit is undetermined keeps its previous estimate.
 
     Every rule runs on blocks of ``BLOCK_PIXELS`` pixels: each pixel's K values are read
-    from memory once, and all the rules work on them while they are in cache.
+    from memory once, and all the rules work on them while they are in cache. The blocks
+    are shared out among ``parallel.thread_count()`` threads.
     """
     count, pixels = intensities.shape
     dtype = np.result_type(intensities.dtype, directions.dtype, np.float32)
@@ -420,7 +422,8 @@ def solve_lambertian(
     valid = np.zeros((count, pixels), dtype=bool)
     solved = np.zeros(pixels, dtype=bool)
     residual = np.zeros(pixels, dtype=dtype)
-    for start in range(0, pixels, BLOCK_PIXELS):
+
+    def solve_block(start: int) -> None:
         block = slice(start, start + BLOCK_PIXELS)
         values, noise = intensities[:, block].astype(dtype, copy=False), floor[:, block]
         if divisor is not None:
@@ -429,6 +432,9 @@ def solve_lambertian(
         block_scaled, valid[:, block], solved[block], residual[block] = _solve_block(
             values, saturated[:, block], noise, lights.astype(dtype, copy=False), settings)
         scaled[block] = block_scaled.T
+
+    # Each block writes only its own pixels: the blocks run on the pipeline's threads.
+    parallel.map_pieces(solve_block, range(0, pixels, BLOCK_PIXELS))
     return PixelSolution(scaled, valid, solved, residual)
 
 

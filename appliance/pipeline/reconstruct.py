@@ -22,6 +22,7 @@ from threadpoolctl import threadpool_limits
 
 from appliance.camera_frame import pixel_grid_mm
 from appliance.errors import BadInput
+from appliance.pipeline import parallel
 from appliance.pipeline.flat_field import flat_field
 from appliance.pipeline.integrate import gradients_from_normals, integrate_normals
 from appliance.pipeline.lambertian import PixelSolution, RejectionSettings, solve_lambertian
@@ -46,6 +47,7 @@ class ReconstructionSettings:
     nominal_height_mm: float = 0.0
     depth_anchor: str = "residual"
     integration: str = "dct-pcg"
+    threads: int = 0
 
     def rejection(self) -> RejectionSettings:
         return RejectionSettings(
@@ -95,7 +97,8 @@ def check_frames(frames: np.ndarray, ambient: np.ndarray | None, saturation_leve
     # pixels decides them as well as all of them.
     floor = ambient[::4, ::4] if ambient is not None else 0.0
     for k, frame in enumerate(frames, start=1):
-        if not np.isfinite(frame).all():
+        # Integer frames hold no NaN: only float ones are read through for it.
+        if frame.dtype.kind == "f" and not np.isfinite(frame).all():
             raise BadInput(f"frame {k} contains NaN or infinite values")
         sample = frame[::4, ::4]
         # Lit means clearly above the ambient's shot and read noise, not just above it.
@@ -124,14 +127,15 @@ class Samples:
     """The masked pixels of one grid level, as columns.
 
     lit : (K, N) ambient-subtracted values; saturated : (K, N) bool;
-    dark_floor : (N,) noise floor in the same units as ``lit``; x, y : (N,) mm.
+    dark_floor : (N,) noise floor in the same units as ``lit``; x, y : (N,) mm, or None
+    where no light needs the pixels' places (distant lights).
     """
 
     lit: np.ndarray
     saturated: np.ndarray
     dark_floor: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
+    x: np.ndarray | None
+    y: np.ndarray | None
 
     def every(self, step: int) -> "Samples":
         """Every ``step``-th pixel: a sparse, evenly spread subset."""
@@ -139,16 +143,22 @@ class Samples:
 
     def part(self, pixels: slice) -> "Samples":
         """The pixels of a slice (views, no copies)."""
+        def part(values: np.ndarray | None) -> np.ndarray | None:
+            return None if values is None else values[pixels]
+
         return Samples(self.lit[:, pixels], self.saturated[:, pixels], self.dark_floor[pixels],
-                       self.x[pixels], self.y[pixels])
+                       part(self.x), part(self.y))
 
 
 def make_samples(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, mask: np.ndarray,
-                 x: np.ndarray, y: np.ndarray, *, noise_scale: float = 1.0) -> Samples:
+                 x: np.ndarray | None, y: np.ndarray | None, *, noise_scale: float = 1.0) -> Samples:
+    """The ``mask``'s pixels of the ``(K, H, W)`` stacks and ``(H, W)`` images (``x``, ``y``
+    in mm, None where the lights are distant)."""
     # Three standard deviations of the ambient frame's noise (raw units); averaging
     # ``noise_scale**2`` pixels divides it by ``noise_scale``.
     dark_floor = (3.0 * ambient_noise_dn(ambient[mask]) / noise_scale).astype(np.float32)
-    return Samples(on_mask_columns(lit, mask), on_mask_columns(saturated, mask), dark_floor, x[mask], y[mask])
+    places = [None if grid is None else grid[mask] for grid in (x, y)]
+    return Samples(on_mask_columns(lit, mask), on_mask_columns(saturated, mask), dark_floor, *places)
 
 
 def on_mask_columns(stack: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -199,14 +209,15 @@ def solve_at_heights(samples: Samples, lights: LightSet, heights: np.ndarray | N
 
 
 def normal_map(solution: PixelSolution, mask: np.ndarray) -> np.ndarray:
-    """``(H, W, 3)`` normals on the mask, unsolved pixels filled from their neighbours.
+    """``(H, W, 3)`` float32 normals on the mask, unsolved pixels filled from their
+    neighbours, NaN off the mask.
 
     A pixel lit by fewer than three usable LEDs (typically the finger's steep sides when
     few LEDs are used) has no normal of its own. Taking it as flat would bend the depth
     there; instead its surface gradients are inpainted from the solved pixels around it
     (OpenCV's Telea method), so the side keeps sloping. Confidence stays 0 there.
     """
-    normals = np.zeros(mask.shape + (3,), dtype=np.float32)
+    normals = np.full(mask.shape + (3,), np.nan, dtype=np.float32)
     # Each pixel's three floats as one 12-byte item, by flat index: half the time of
     # indexing rows of floats, a quarter of ``normals[mask] = ...``.
     pixel = np.dtype((np.void, normals.itemsize * 3))
@@ -360,8 +371,9 @@ def reconstruct(
     """
     # Our BLAS calls are tiny (3-column products, short dot products); OpenBLAS's worker
     # threads only spin against the web server and the camera thread on a 2-core board,
-    # making a 550k-element dot product 30 times slower than on one thread.
-    with threadpool_limits(limits=1, user_api="blas"):
+    # making a 550k-element dot product 30 times slower than on one thread. The cores are
+    # used by the pipeline's own threads instead, on blocks each big enough to be worth it.
+    with threadpool_limits(limits=1, user_api="blas"), parallel.threads(settings.threads):
         return _reconstruct(frames, lights, bit_depth=bit_depth, ambient=ambient,
                             pixel_pitch_mm=pixel_pitch_mm, mask=mask, gains=gains, settings=settings)
 
@@ -403,7 +415,8 @@ def _reconstruct(
     timings["mask"] = time.perf_counter() - clock
 
     pitch = pixel_pitch_mm if pixel_pitch_mm is not None else 1.0
-    x, y = pixel_grid_mm(shape, pitch)
+    # Only near lights need every pixel's place.
+    x, y = pixel_grid_mm(shape, pitch) if lights.any_near else (None, None)
     heights = smooth_depth = None
     if lights.any_near:
         clock = time.perf_counter()
@@ -446,14 +459,13 @@ def _reconstruct(
         out[mask] = values
         return out
 
-    normal_out = np.where(mask[..., None], normals, np.nan).astype(np.float32)
     lights_used = np.zeros(shape, dtype=np.uint8)
     lights_used[mask] = solution.lights_used
     confidence = _confidence(solution, len(lights))
     unsolved = int((~solution.solved).sum())
     return Reconstruction(
         mask=mask,
-        normals=normal_out,
+        normals=normals,
         albedo=on_mask(solution.albedo),
         depth=depth.astype(np.float32),
         confidence=on_mask(confidence),

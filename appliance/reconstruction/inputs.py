@@ -134,6 +134,7 @@ def reconstruction_settings(pipeline: PipelineConfig) -> ReconstructionSettings:
         nominal_height_mm=pipeline.nominal_height_mm,
         depth_anchor=pipeline.depth_anchor,
         integration=pipeline.integration,
+        threads=pipeline.threads,
     )
 
 
