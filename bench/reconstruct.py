@@ -18,7 +18,9 @@ the same run on the same frames, mask and light geometry, is plain least squares
 every value with no rejection; it is timed after every repeat of the pipeline, and a
 third table gives each stage's median time as a multiple of the baseline's median, so
 that the figures hold on a busy machine too, and the whole reconstruction's CPU seconds
-(the process's, FFT threads included) as a multiple of the baseline's.
+(the process's, FFT threads included) as a multiple of the baseline's. The pipeline runs
+on ``--threads`` threads (default: one per core, as the appliance does); the baseline is
+one single-threaded solve (BLAS on one thread), as it always was.
 """
 
 from __future__ import annotations
@@ -102,12 +104,12 @@ def plain_baseline(result, frames, ambient, lights, pitch) -> tuple[np.ndarray, 
     return normals, elapsed, cpu
 
 
-def run(scene_name: str, size: str, repeats: int) -> dict:
+def run(scene_name: str, size: str, repeats: int, threads: int = 0) -> dict:
     config, world, ambient, frames = render(SCENES[scene_name], size)
     truth = world.ground_truth()
     lights = rig_lights(config, list(range(1, len(world.leds) + 1)))
     pitch = config.rig.pixel_pitch_mm
-    settings = ReconstructionSettings()
+    settings = ReconstructionSettings(threads=threads)
 
     def once():
         return reconstruct(frames, lights, bit_depth=10, ambient=ambient, pixel_pitch_mm=pitch, settings=settings)
@@ -211,12 +213,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", default="0.3,1.3,5", help="comma-separated megapixel sizes: 0.3, 1.3, 5")
     parser.add_argument("--scenes", default=",".join(SCENES), help="comma-separated scene names")
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats per case (5 MP: at most 2)")
+    parser.add_argument("--threads", type=int, default=0,
+                        help="the pipeline's threads (pipeline.threads; default 0: one per core); the baseline uses one")
     args = parser.parse_args(argv)
     rows = []
     for size in args.sizes.split(","):
         for scene in args.scenes.split(","):
             repeats = min(args.repeats, 2) if size == "5" else args.repeats
-            rows.append(run(scene, size, repeats))
+            rows.append(run(scene, size, repeats, args.threads))
             print(f"done: {scene} at {size} MP", flush=True)
     print_tables(rows)
     return 0

@@ -29,6 +29,7 @@ import scipy.fft as sfft
 from scipy.linalg import blas
 
 from appliance.errors import BadInput
+from appliance.pipeline import parallel
 
 # Slopes are clamped at about 84 degrees: beyond that n_z is noise and p, q explode.
 MAX_SLOPE = 10.0
@@ -130,14 +131,25 @@ class MaskedGrid:
 
         ``(L z)_i`` is the pixel's degree times ``z_i`` minus its neighbours' values;
         neighbours off the mask hold zero, so four shifted subtractions and one
-        restriction to the mask do it, without temporaries (into ``out`` when given).
+        restriction to the mask do it, without temporaries (into ``out`` when given), on
+        bands of rows on the pipeline's threads.
         """
-        out = np.multiply(self.degree, z, out=out)
-        out[:, :-1] -= z[:, 1:]
-        out[:, 1:] -= z[:, :-1]
-        out[:-1, :] -= z[1:, :]
-        out[1:, :] -= z[:-1, :]
-        np.multiply(out, self.mask, out=out)
+        out = np.empty_like(z) if out is None else out
+        rows = len(z)
+
+        def band(part: slice) -> None:
+            top, bottom = part.start, min(part.stop, rows)
+            here, values = out[top:bottom], z[top:bottom]
+            np.multiply(self.degree[top:bottom], values, out=here)
+            here[:, :-1] -= values[:, 1:]
+            here[:, 1:] -= values[:, :-1]
+            below = min(bottom, rows - 1)  # the rows below this band's, to the last
+            out[top:below] -= z[top + 1 : below + 1]
+            above = max(top, 1)
+            out[above:bottom] -= z[above - 1 : bottom - 1]
+            np.multiply(here, self.mask[top:bottom], out=here)
+
+        parallel.map_pieces(band, parallel.spans(rows, least=64))
         return out
 
     def divergence(self, p: np.ndarray, q: np.ndarray, pixel_pitch: float) -> np.ndarray:

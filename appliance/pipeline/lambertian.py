@@ -86,19 +86,28 @@ class PixelSolution:
     # Worked out once (the pipeline reads it three times), frozen as the fields are.
     @functools.cached_property
     def albedo(self) -> np.ndarray:
-        x, y, z = (self.scaled_normals[:, axis] for axis in range(3))
-        # Column by column: twice as fast as an einsum over the rows' three values.
-        return np.sqrt(x * x + y * y + z * z)
+        return _lengths(self.scaled_normals)
 
     @property
     def normals(self) -> np.ndarray:
         """Unit normals ``(N, 3)``, zero where unsolved (``0 / tiny``: no masked copies)."""
-        rho = self.albedo
-        return self.scaled_normals / np.maximum(rho, np.finfo(rho.dtype).tiny)[:, None]
+        return self.normals_of(slice(None))
+
+    def normals_of(self, pixels: slice) -> np.ndarray:
+        """``normals[pixels]``, made for those pixels alone."""
+        rho = _lengths(self.scaled_normals[pixels])
+        return self.scaled_normals[pixels] / np.maximum(rho, np.finfo(rho.dtype).tiny)[:, None]
 
     @functools.cached_property
     def lights_used(self) -> np.ndarray:
         return counts(self.valid).astype(np.int64) * self.solved
+
+
+def _lengths(vectors: np.ndarray) -> np.ndarray:
+    """Length ``(N,)`` of each row of ``vectors`` ``(N, 3)``."""
+    x, y, z = (vectors[:, axis] for axis in range(3))
+    # Column by column: twice as fast as an einsum over the rows' three values.
+    return np.sqrt(x * x + y * y + z * z)
 
 
 def counts(valid: np.ndarray) -> np.ndarray:

@@ -81,6 +81,18 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_forget_pool)
 
 
+# Elements below which a piece of element-wise work is not worth a thread's hand-over.
+LEAST_SPAN = 65536
+
+
+def spans(length: int, *, least: int | None = None) -> list[slice]:
+    """``range(length)`` cut into one slice a thread (each at least ``least`` long, default
+    ``LEAST_SPAN``; the last may be shorter): for independent elements that cost alike."""
+    count = max(1, min(thread_count(), length // (LEAST_SPAN if least is None else least)))
+    size = -(-length // count)
+    return [slice(start, start + size) for start in range(0, length, size)] or [slice(0, 0)]
+
+
 def map_pieces(function: Callable[[Item], Result], items: Sequence[Item]) -> list[Result]:
     """``[function(item) for item in items]``, the items shared out among ``thread_count()``
     threads (the caller's included), each taking the next one as it finishes its last.

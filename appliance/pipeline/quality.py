@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 from scipy import fft
 
-from appliance.pipeline.integrate import FFT_WORKERS
+from appliance.pipeline import parallel
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,18 +127,22 @@ def _peak_radii(blocks: np.ndarray, block_px: int) -> np.ndarray:
     weight = np.where(np.arange(len(f_cols)) == 0, np.float32(0.5), np.float32(1.0))[None, :].repeat(padded, 0)
     weight = weight.reshape(1, -1)
     radii = np.ones(len(blocks))
-    for start in range(0, len(blocks), SPECTRUM_BATCH):
+
+    def measure(start: int) -> None:
         batch = blocks[start : start + SPECTRUM_BATCH]
         centred = (batch - batch.mean(axis=(1, 2), keepdims=True)) * window
-        # The zero-padded 2-D transform in two passes: along rows, then down the kept columns.
-        along_rows = fft.rfft(centred, n=padded, axis=2, workers=FFT_WORKERS)[:, :, : len(f_cols)]
-        transform = fft.fft(along_rows, n=padded, axis=1, workers=FFT_WORKERS)
+        # The zero-padded 2-D transform in two passes: along rows, then down the kept columns
+        # (on this batch's thread: the batches share out the cores).
+        along_rows = fft.rfft(centred, n=padded, axis=2, workers=1)[:, :, : len(f_cols)]
+        transform = fft.fft(along_rows, n=padded, axis=1, workers=1)
         spectrum = np.where(band, transform.real**2 + transform.imag**2, np.float32(0.0)).reshape(len(batch), -1)
         peak = flat_radius[0, np.argmax(spectrum, axis=1)]
         near = (flat_radius > peak[:, None] / PEAK_SPREAD) & (flat_radius < peak[:, None] * PEAK_SPREAD)
         power = np.where(near, spectrum * weight, 0.0).astype(np.float64)
         centroid = (power * flat_radius).sum(axis=1) / np.maximum(power.sum(axis=1), 1e-30)
         radii[start : start + len(batch)] = np.where(peak > 0, centroid, 1.0)
+
+    parallel.map_pieces(measure, range(0, len(blocks), SPECTRUM_BATCH))
     return radii
 
 

@@ -109,6 +109,24 @@ def check_frames(frames: np.ndarray, ambient: np.ndarray | None, saturation_leve
             raise BadInput(f"frame {k} is saturated over more than half of the image")
 
 
+def frame_signals(frames: np.ndarray, gains: np.ndarray | None, ambient: np.ndarray,
+                  saturation_level: float) -> tuple[np.ndarray, np.ndarray]:
+    """The frames' signal, ambient removed, flat-fielded and clipped at zero, ``(K, H, W)``
+    float32, and the values at or above ``saturation_level`` (judged on the raw values),
+    ``(K, H, W)`` bool: frame by frame on the pipeline's threads."""
+    lit = np.empty(frames.shape, dtype=np.float32)
+    saturated = np.empty(frames.shape, dtype=bool)
+
+    def one_frame(k: int) -> None:
+        np.greater_equal(frames[k], saturation_level, out=saturated[k])
+        frame = np.s_[k : k + 1]
+        flat_field(frames[frame], None if gains is None else gains[frame], ambient=ambient, out=lit[frame])
+        np.maximum(lit[k], 0.0, out=lit[k])
+
+    parallel.map_pieces(one_frame, range(len(frames)))
+    return lit, saturated
+
+
 def _confidence(solution: PixelSolution, light_count: int) -> np.ndarray:
     """Confidence in [0, 1]: more usable lights and a smaller relative residual are better.
 
@@ -168,7 +186,14 @@ def on_mask_columns(stack: np.ndarray, mask: np.ndarray) -> np.ndarray:
     reduction over K on that layout (``max(axis=0)``, the rules' commonest step) is a
     thousand times slower than on rows; ``np.compress`` gathers row by row, and faster.
     """
-    return np.compress(mask.ravel(), stack.reshape(len(stack), -1), axis=1)
+    flat_mask = mask.ravel()
+    out = np.empty((len(stack), np.count_nonzero(flat_mask)), dtype=stack.dtype)
+
+    def one_row(k: int) -> None:
+        np.compress(flat_mask, stack[k].ravel(), out=out[k])
+
+    parallel.map_pieces(one_row, range(len(stack)))  # rows on the pipeline's threads
+    return out
 
 
 def lights_at(samples: Samples, lights: LightSet, heights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -221,7 +246,12 @@ def normal_map(solution: PixelSolution, mask: np.ndarray) -> np.ndarray:
     # Each pixel's three floats as one 12-byte item, by flat index: half the time of
     # indexing rows of floats, a quarter of ``normals[mask] = ...``.
     pixel = np.dtype((np.void, normals.itemsize * 3))
-    normals.reshape(-1).view(pixel)[np.flatnonzero(mask)] = np.ascontiguousarray(solution.normals, dtype=np.float32).view(pixel)[:, 0]
+    places, index = normals.reshape(-1).view(pixel), np.flatnonzero(mask)
+
+    def place(pixels: slice) -> None:
+        places[index[pixels]] = np.ascontiguousarray(solution.normals_of(pixels), dtype=np.float32).view(pixel)[:, 0]
+
+    parallel.map_pieces(place, parallel.spans(len(index)))
     unsolved = np.zeros(mask.shape, dtype=bool)
     unsolved[mask] = ~solution.solved
     if not unsolved.any():
@@ -402,11 +432,9 @@ def _reconstruct(
     frames = np.asarray(frames)
     ambient_frame = np.zeros(frames.shape[1:], np.float32) if ambient is None else np.asarray(ambient, np.float32)
     check_frames(frames, None if ambient is None else ambient_frame, saturation_level)
-    saturated = frames >= saturation_level
     if gains is not None and not np.all(gains > 0):
         raise BadInput("gain maps must be positive everywhere")
-    lit = flat_field(frames, gains, ambient=ambient_frame)
-    np.maximum(lit, 0.0, out=lit)
+    lit, saturated = frame_signals(frames, gains, ambient_frame, saturation_level)
     shape = frames.shape[1:]
     if mask is None:
         mask = segment_finger(lit)
