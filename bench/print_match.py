@@ -7,6 +7,7 @@ Run from the repository root::
     python -m bench.print_match --surface truth         # unroll the true surface: geometry alone
     python -m bench.print_match --fingers 20 --truths-only  # the truth prints against each other
     python -m bench.print_match --ids 6,17 --sizes 1.3  # chosen fingers (impostors among them only)
+    python -m bench.print_match --ids 2,6 --nfiq2-detail  # why NFIQ 2 of print and truth differ
 
 Every finger has its own identity (ridge pattern) and pose (roll, pitch, position and
 height, drawn from its id). Each is rendered at each size on the default rig (near LEDs,
@@ -19,6 +20,12 @@ the finger than the truth print holds), the share of the truth's usable area tha
 print's usable blocks cover once registered ("covers", the issue's area figure), and the
 ridge-spacing error of every usable block against the same block of the truth. Needs
 ``nbis-py`` (x86-64).
+
+``--nfiq2-detail`` adds what lies behind NFIQ 2's drops: every print and truth print scored
+again after changes no eye would see (moved by half a pixel, turned by 1° either way),
+the noise floor of any one score, and NFIQ 2's native quality measures (the random
+forest's inputs) that differ most between print and truth, per finger past the target
+and on average over all prints.
 """
 
 from __future__ import annotations
@@ -85,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--truths-only", action="store_true",
                         help="only the truth prints against each other (no rendering): the simulator's own impostors")
     parser.add_argument("--per-finger", action="store_true", help="also print one row per finger and size")
+    parser.add_argument("--nfiq2-detail", action="store_true",
+                        help="NFIQ 2 under imperceptible changes and its native measures, print against truth")
     parser.add_argument("--figure", metavar="PNG", help="write finger 1's print (largest size) beside its truth print")
     args = parser.parse_args(argv)
     if not nbis_engine.AVAILABLE:
@@ -110,11 +119,13 @@ def main(argv: list[str] | None = None) -> int:
             if finger_id not in truths:
                 truths[finger_id] = world.truth_print()
                 truth_minutiae[finger_id] = nbis_engine.minutiae(truths[finger_id].image)
-            rows.append(score(finger_id, size, image, figures, truths, truth_minutiae))
+            rows.append(score(finger_id, size, image, figures, truths, truth_minutiae, detail=args.nfiq2_detail))
             if args.figure and finger_id == ids[0] and size == sizes[-1] and image is not None:
                 cv2.imwrite(args.figure, side_by_side(image, truths[finger_id]), [cv2.IMWRITE_PNG_COMPRESSION, 9])
             print(f"done: finger {finger_id} ({world.surface.pattern.pattern_class}) at {size} MP", file=sys.stderr)
     print_tables(rows, sizes, per_finger=args.per_finger, fingers=len(ids))
+    if args.nfiq2_detail:
+        print_nfiq2_detail(rows, sizes)
     print_truth_impostors(truth_minutiae, per_pair=False)
     print(f"\n{len(rows)} prints in {time.perf_counter() - started:.0f} s")
     return 0
@@ -142,10 +153,27 @@ def side_by_side(image: np.ndarray, truth) -> np.ndarray:
     return np.hstack([np.nan_to_num(placed, nan=255).astype(np.uint8), gap, truth.image])
 
 
-def score(finger_id: int, size: str, image: np.ndarray | None, figures: dict, truths: dict, truth_minutiae: dict) -> dict:
+def imperceptible_changes(image: np.ndarray) -> list[np.ndarray]:
+    """``image`` moved by half a pixel down and right, and turned by 1° either way about its
+    centre (bilinear, white beyond): what no examiner would notice and no matcher should mind."""
+    rows, cols = image.shape
+    moves = [np.float32([[1, 0, 0.5], [0, 1, 0.5]])]
+    moves += [cv2.getRotationMatrix2D((cols / 2, rows / 2), angle, 1.0) for angle in (1.0, -1.0)]
+    return [cv2.warpAffine(image, move, (cols, rows), flags=cv2.INTER_LINEAR, borderValue=255) for move in moves]
+
+
+def nfiq2_under_changes(image: np.ndarray) -> list[int]:
+    """NFIQ 2 of ``image`` as it is and after each of ``imperceptible_changes``."""
+    scores = (nbis_engine.nfiq2(version).score for version in [image, *imperceptible_changes(image)])
+    return [value for value in scores if value is not None]
+
+
+def score(finger_id: int, size: str, image: np.ndarray | None, figures: dict, truths: dict, truth_minutiae: dict,
+          *, detail: bool = False) -> dict:
     truth = truths[finger_id]
     reference = truth_minutiae[finger_id]
     truth_quality = print_quality(truth.image, truth.mask, pitch_mm=PPI_500_MM)
+    truth_nfiq2 = nbis_engine.nfiq2(truth.image)
     row = {
         "finger": finger_id,
         "size": size,
@@ -153,19 +181,26 @@ def score(finger_id: int, size: str, image: np.ndarray | None, figures: dict, tr
         "reason": figures.get("reason"),
         "self": nbis_engine.bozorth3(reference, reference),
         "truth_minutiae": nbis_engine.minutiae_count(reference),
-        "truth_nfiq2": nbis_engine.nfiq2(truth.image).score,
+        "truth_nfiq2": truth_nfiq2.score,
+        "truth_nfiq2_features": truth_nfiq2.features,
     }
+    if detail:
+        row["truth_nfiq2_changed"] = nfiq2_under_changes(truth.image)
     if image is None:
         return row
     probe = nbis_engine.minutiae(image)
     usable = image < 255
     errors = np.abs(spacing_errors(image, usable, truth.image, truth.mask, pitch_mm=PPI_500_MM)) * 100
     quality = print_quality(image, usable, pitch_mm=PPI_500_MM)
+    print_nfiq2 = nbis_engine.nfiq2(image)
+    if detail:
+        row["nfiq2_changed"] = nfiq2_under_changes(image)
     row.update(
         minutiae=nbis_engine.minutiae_count(probe),
         genuine=nbis_engine.bozorth3(probe, reference),
         impostors=[nbis_engine.bozorth3(probe, truth_minutiae[other]) for other in truth_minutiae if other != finger_id],
-        nfiq2=nbis_engine.nfiq2(image).score,
+        nfiq2=print_nfiq2.score,
+        nfiq2_features=print_nfiq2.features,
         area_ratio=quality.get("usable_area_mm2", 0.0) / max(truth_quality.get("usable_area_mm2", 0.0), 1e-9),
         coverage=truth_coverage(image, usable, truth.image, truth.mask, pitch_mm=PPI_500_MM),
         spacing_max_pct=float(errors.max()) if errors.size else float("nan"),
@@ -210,6 +245,50 @@ def print_tables(rows: list[dict], sizes: list[str], *, per_finger: bool, finger
               f"{_median(made, 'area_ratio'):>12.2f}{_median(made, 'coverage'):>8.2f}"
               f"{min(r['coverage'] for r in made):>7.2f}"
               f"{_median(made, 'spacing_median_pct'):>15.2f}{max(r['spacing_max_pct'] for r in made):>9.2f}")
+
+
+def print_nfiq2_detail(rows: list[dict], sizes: list[str], *, top: int = 5) -> None:
+    """NFIQ 2's noise floor (its spread under ``imperceptible_changes``) and the native
+    measures that set print and truth apart, each difference in units of that measure's
+    spread over all prints and truth prints (so counts, ratios and grey levels compare)."""
+    made = [r for r in rows if r["made"] and r["nfiq2"] is not None and r["truth_nfiq2"] is not None]
+    if not made:
+        return
+    print("\nNFIQ 2 under imperceptible changes (half a pixel moved, 1° turned either way)")
+    print(f"{'finger':>6}{'MP':>5}{'print':>7}{'range':>9}{'truth':>7}{'range':>9}{'drop':>6}{'drop of medians':>17}")
+    for r in made:
+        own, truth = r["nfiq2_changed"], r["truth_nfiq2_changed"]
+        print(f"{r['finger']:>6}{r['size']:>5}{r['nfiq2']:>7}{min(own):>5}-{max(own):<3}{r['truth_nfiq2']:>7}"
+              f"{min(truth):>5}-{max(truth):<3}{r['truth_nfiq2'] - r['nfiq2']:>6}"
+              f"{statistics.median(truth) - statistics.median(own):>17.1f}")
+    truth_ranges = {r["finger"]: max(r["truth_nfiq2_changed"]) - min(r["truth_nfiq2_changed"]) for r in made}
+    print(f"truth prints' own range: median {statistics.median(truth_ranges.values()):.0f}, "
+          f"widest {max(truth_ranges.values())}")
+    for size in sizes:
+        of_size = [r for r in made if r["size"] == size]
+        if of_size:
+            drops = [statistics.median(r["truth_nfiq2_changed"]) - statistics.median(r["nfiq2_changed"]) for r in of_size]
+            print(f"{size} MP: worst drop {max(r['truth_nfiq2'] - r['nfiq2'] for r in of_size)}, "
+                  f"worst drop of medians {max(drops):.1f}, median drop of medians {statistics.median(drops):.1f}")
+    names = list(made[0]["truth_nfiq2_features"])
+    measured = list({r["finger"]: r["truth_nfiq2_features"] for r in made}.values()) + [r["nfiq2_features"] for r in made]
+    spread = {n: float(np.std([m[n] for m in measured])) for n in names}
+    names = [n for n in names if spread[n] > 0]
+
+    def apart(r: dict, name: str) -> float:
+        return (r["nfiq2_features"][name] - r["truth_nfiq2_features"][name]) / spread[name]
+
+    def listed(r: dict, chosen: list[str]) -> str:
+        return ", ".join(f"{n} {r['nfiq2_features'][n]:.3g} ({r['truth_nfiq2_features'][n]:.3g})" for n in chosen)
+
+    print("\nNative measures furthest apart, print (truth), in units of their spread over all prints:")
+    for r in made:
+        if r["truth_nfiq2"] - r["nfiq2"] > 5:
+            chosen = sorted(names, key=lambda n: -abs(apart(r, n)))[:top]
+            print(f"finger {r['finger']} at {r['size']} MP, drop {r['truth_nfiq2'] - r['nfiq2']}: {listed(r, chosen)}")
+    mean_apart = {n: statistics.mean(apart(r, n) for r in made) for n in names}
+    chosen = sorted(names, key=lambda n: -abs(mean_apart[n]))[:top]
+    print("every print, on average: " + ", ".join(f"{n} {mean_apart[n]:+.1f}" for n in chosen))
 
 
 def _median(rows: list[dict], key: str) -> float:

@@ -68,3 +68,12 @@ def test_the_nfiq2_model_built_ahead_on_its_own_thread_serves_the_next_score(sha
     score = nbis_engine.nfiq2(sharp)  # waits for the build if it is still running
     assert score.score is not None
     assert built == [1]
+
+
+def test_nfiq2_reports_the_native_measures_its_score_weighs(sharp):
+    # What tells why two prints score apart (bench/print_match.py --nfiq2-detail compares them).
+    features = nbis_engine.nfiq2(sharp).features
+    assert len(features) == 69
+    assert 0.0 < features["OCL_Bin10_Mean"] <= 1.0
+    assert features["FingerJetFX_MinutiaeCount"] >= 10
+    assert {"FDA_Bin10_Mean", "LCS_Bin10_Mean", "RVUP_Bin10_Mean", "Mu", "MMB"} <= set(features)

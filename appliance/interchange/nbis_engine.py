@@ -45,13 +45,16 @@ class Nfiq2:
     algorithm could not score the print, as with one too blurred to show minutiae).
 
     ``attempted`` tells the two apart for the records (ISO/IEC 19794-4 and ANSI/NIST-ITL
-    code 254 for not attempted, 255 for a failed attempt).
+    code 254 for not attempted, 255 for a failed attempt). ``features`` are the native
+    quality measures the score's random forest weighs (``FDA_Bin10_Mean``, ``OCL_Bin10_StdDev``,
+    ``FingerJetFX_MinutiaeCount``, ...): what tells why two prints score apart.
     """
 
     score: int | None
     reason: str | None = None
     attempted: bool = True
     actionable: dict[str, float] = dataclasses.field(default_factory=dict)
+    features: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
 def record_quality(score: int | None, *, attempted: bool) -> int:
@@ -112,7 +115,8 @@ def nfiq2(image: np.ndarray) -> Nfiq2:
             quality = _extractor(True).extract_minutiae(data).quality()
         except _nbis.NbisError as exc:
             return Nfiq2(score=None, reason=f"NFIQ 2 could not score the print ({type(exc).__name__})")
-    return Nfiq2(score=int(quality.score), actionable={v.name: float(v.value) for v in quality.actionable})
+    return Nfiq2(score=int(quality.score), actionable={v.name: float(v.value) for v in quality.actionable},
+                 features={v.name: float(v.value) for v in quality.features})
 
 
 def minutiae(image: np.ndarray):
