@@ -55,8 +55,11 @@ def gradients_from_normals(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     ``p = -n_x / n_z`` and ``q = -n_y / n_z`` with y up; NaN normals give NaN.
     """
     nz = np.maximum(normals[..., 2], 1.0 / MAX_SLOPE)
-    p = np.clip(-normals[..., 0] / nz, -MAX_SLOPE, MAX_SLOPE)
-    q = np.clip(-normals[..., 1] / nz, -MAX_SLOPE, MAX_SLOPE)
+
+    def gradient(axis: int) -> np.ndarray:
+        return np.clip(-normals[..., axis] / nz, -MAX_SLOPE, MAX_SLOPE)
+
+    p, q = parallel.together(functools.partial(gradient, 0), functools.partial(gradient, 1))
     return p, q
 
 
@@ -302,10 +305,13 @@ def _dct_solution(grid: MaskedGrid, p: np.ndarray, q: np.ndarray, mask: np.ndarr
                   method: str, depth_tolerance: float | None, start: np.ndarray | None) -> np.ndarray:
     """Preconditioned CG's depth on ``grid``'s padded rectangle (float32, zero off the mask,
     any constant), from ``start`` or, without one, from the coarse problem's solution."""
-    rhs = _right_side(grid, p, q, pixel_pitch)
-    if start is None:
-        large = np.count_nonzero(mask) > COARSE_START_PIXELS
-        start = _coarse_start(grid, p, q, mask, pixel_pitch, method) if large else np.zeros_like(rhs)
+    if start is None and np.count_nonzero(mask) > COARSE_START_PIXELS:
+        # The right side and the coarse problem's solution are independent: made at once.
+        rhs, start = parallel.together(lambda: _right_side(grid, p, q, pixel_pitch),
+                                       lambda: _coarse_start(grid, p, q, mask, pixel_pitch, method))
+    else:
+        rhs = _right_side(grid, p, q, pixel_pitch)
+        start = np.zeros_like(rhs) if start is None else start
     tolerance = DEPTH_TOLERANCE_PITCHES * pixel_pitch if depth_tolerance is None else depth_tolerance
     solution, _ = _conjugate_gradients(
         grid, rhs, start, RectanglePoisson(grid).apply,

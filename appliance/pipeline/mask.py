@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 
 from appliance.errors import FingerNotDetected
+from appliance.pipeline import parallel
 
 
 def largest_part(mask: np.ndarray, *, connectivity: int) -> np.ndarray:
@@ -115,7 +116,12 @@ def segment_finger(
     FingerNotDetected
         When nothing bright enough and large enough is in view.
     """
-    brightness = np.max(lit, axis=0).astype(np.float32, copy=False)
+    brightness = np.empty(lit.shape[1:], dtype=np.float32)
+
+    def brightest(rows: slice) -> None:
+        np.max(lit[:, rows], axis=0, out=brightness[rows])
+
+    parallel.map_pieces(brightest, parallel.spans(lit.shape[1], least=64))  # bands of rows on the threads
     top = float(np.percentile(brightness[::2, ::2], 99.5))  # a quarter of the pixels fixes the scale
     if top <= 0:
         raise FingerNotDetected("the frames are dark: no finger in view")

@@ -135,3 +135,9 @@ def map_pieces(function: Callable[[Item], Result], items: Sequence[Item]) -> lis
         if error is not None:
             raise error
     return results
+
+
+def together(*calls: Callable[[], Result]) -> list[Result]:
+    """The results of independent calls, made on the pipeline's threads (longest first
+    is best: each thread takes the next call as it finishes its last)."""
+    return map_pieces(lambda call: call(), calls)

@@ -96,14 +96,14 @@ def check_frames(frames: np.ndarray, ambient: np.ndarray | None, saturation_leve
     # Every fourth row and column: these are whole-frame verdicts, and a sixteenth of the
     # pixels decides them as well as all of them.
     floor = ambient[::4, ::4] if ambient is not None else 0.0
+    # Lit means clearly above the ambient's shot and read noise, not just above it.
+    lit_above = floor + (5.0 * ambient_noise_dn(floor) + 0.01 * saturation_level)
     for k, frame in enumerate(frames, start=1):
         # Integer frames hold no NaN: only float ones are read through for it.
         if frame.dtype.kind == "f" and not np.isfinite(frame).all():
             raise BadInput(f"frame {k} contains NaN or infinite values")
         sample = frame[::4, ::4]
-        # Lit means clearly above the ambient's shot and read noise, not just above it.
-        margin = 5.0 * ambient_noise_dn(floor) + 0.01 * saturation_level
-        if np.mean(sample > floor + margin) < 0.01:
+        if np.mean(sample > lit_above) < 0.01:
             raise BadInput(f"frame {k} is dark: no light above ambient")
         if np.mean(sample >= saturation_level) > 0.5:
             raise BadInput(f"frame {k} is saturated over more than half of the image")
@@ -116,6 +116,10 @@ def frame_signals(frames: np.ndarray, gains: np.ndarray | None, ambient: np.ndar
     ``(K, H, W)`` bool: frame by frame on the pipeline's threads."""
     lit = np.empty(frames.shape, dtype=np.float32)
     saturated = np.empty(frames.shape, dtype=bool)
+    if frames.dtype.kind in "ui":
+        # The same test on integers (a Python int: numpy compares one past the dtype's range
+        # right), without converting every value to float to compare it: six times faster.
+        saturation_level = int(np.ceil(saturation_level))
 
     def one_frame(k: int) -> None:
         np.greater_equal(frames[k], saturation_level, out=saturated[k])

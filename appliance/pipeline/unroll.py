@@ -12,11 +12,13 @@ platen does), so image x and print columns run the same way.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import cv2
 import numpy as np
 
 from appliance.camera_frame import pixel_to_mm
+from appliance.pipeline import parallel
 from appliance.pipeline.mask import largest_part
 from appliance.pipeline.ridges import (
     MIN_PROJECTED_PERIOD_PX,
@@ -202,14 +204,17 @@ def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.nd
         return cv2.filter2D(values.astype(np.float32), -1, kernel[None, :].astype(np.float32),
                             borderType=cv2.BORDER_CONSTANT).astype(np.float64)
 
-    fit = _local_quadratic_fit([correlate(weight, kernel) for kernel in kernels], sigma_mm)
-
-    def fitted(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def weighted_sums(values: np.ndarray) -> list[np.ndarray]:
         # Samples past a line's end get no weight; any finite value does there.
         weighted = weight * np.nan_to_num(_interp_rows(grid, param_mm, values, valid))
-        return fit([correlate(weighted, kernels[k]) for k in range(3)])
+        return [correlate(weighted, kernels[k]) for k in range(3)]
 
-    (height_value, height_slope), (_, position_slope) = fitted(heights), fitted(positions_mm)
+    # Eight independent correlations (the two longest pieces first), on the pipeline's threads.
+    height_sums, position_sums, *moments = parallel.together(
+        lambda: weighted_sums(heights), lambda: weighted_sums(positions_mm),
+        *(functools.partial(correlate, weight, kernel) for kernel in kernels))
+    fit = _local_quadratic_fit(moments, sigma_mm)
+    (height_value, height_slope), (_, position_slope) = fit(height_sums), fit(position_sums)
     speed = np.where(inside, np.hypot(height_slope, position_slope), 0.0)
     grid_arc = _running_sum((speed[:, 1:] + speed[:, :-1]) / 2) * SHAPE_STEP_MM
     # Back from the uniform grid to the samples: a fractional index into it.
@@ -222,7 +227,8 @@ def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.nd
         below = np.take_along_axis(on_grid, lower, axis=1)
         return np.where(valid, below + fraction * (np.take_along_axis(on_grid, upper, axis=1) - below), 0.0)
 
-    return at_samples(height_value), at_samples(grid_arc)
+    smoothed, arc = parallel.together(lambda: at_samples(height_value), lambda: at_samples(grid_arc))
+    return smoothed, arc
 
 
 def _local_quadratic_fit(moments: list[np.ndarray], sigma_mm: float):
