@@ -211,8 +211,10 @@ def lights_at(samples: Samples, lights: LightSet, heights: np.ndarray | None) ->
     return lights.at_points(np.stack([samples.x, samples.y, heights], axis=1), dtype=np.float32)
 
 
-# Pixels whose near-light directions exist at once (28 MB of them with 7 LEDs).
-NEAR_LIGHT_PIXELS = 1 << 18
+# Pixels whose near-light directions are made and used together (7 MB of them with 7 LEDs),
+# a part for one thread: a multiple of the solve's blocks, so that a part's blocks are
+# those of a whole-array solve, pixel for pixel.
+NEAR_LIGHT_PIXELS = 1 << 16
 
 
 def solve_at_heights(samples: Samples, lights: LightSet, heights: np.ndarray | None,
@@ -220,20 +222,22 @@ def solve_at_heights(samples: Samples, lights: LightSet, heights: np.ndarray | N
     """Robust Lambertian solve with the lights seen from surface points at ``heights`` (mm).
 
     Near lights give every pixel its own directions and irradiance, ``4 K`` floats a
-    pixel: they are made and used ``NEAR_LIGHT_PIXELS`` pixels at a time.
+    pixel: they are made and used ``NEAR_LIGHT_PIXELS`` pixels at a time, each part on
+    one of the pipeline's threads.
     """
     if not lights.any_near:
         directions, irradiance = lights_at(samples, lights, None)
         return solve_lambertian(samples.lit, samples.saturated, directions, dark_floor=samples.dark_floor,
                                 irradiance=irradiance, settings=rejection)
-    parts = []
-    for start in range(0, len(samples.x), NEAR_LIGHT_PIXELS):
+
+    def solve_part(start: int) -> PixelSolution:
         pixels = slice(start, start + NEAR_LIGHT_PIXELS)
         part = samples.part(pixels)
         directions, irradiance = lights_at(part, lights, heights[pixels])
-        parts.append(solve_lambertian(part.lit, part.saturated, directions, dark_floor=part.dark_floor,
-                                      irradiance=irradiance, settings=rejection))
-    return PixelSolution.concatenate(parts)
+        return solve_lambertian(part.lit, part.saturated, directions, dark_floor=part.dark_floor,
+                                irradiance=irradiance, settings=rejection)
+
+    return PixelSolution.concatenate(parallel.map_pieces(solve_part, range(0, len(heights), NEAR_LIGHT_PIXELS)))
 
 
 
