@@ -490,21 +490,23 @@ def _reconstruct(
         print_figures.update(print_quality(fingerprint, rolled.usable, pitch_mm=PPI_500_MM))
     timings["ridges"] = time.perf_counter() - clock
 
-    def on_mask(values: np.ndarray) -> np.ndarray:
-        out = np.full(shape, np.nan, dtype=np.float32)
+    def on_mask(values: np.ndarray, fill: float = np.nan, dtype: type = np.float32) -> np.ndarray:
+        out = np.full(shape, fill, dtype=dtype)
         out[mask] = values
         return out
 
-    lights_used = np.zeros(shape, dtype=np.uint8)
-    lights_used[mask] = solution.lights_used
     confidence = _confidence(solution, len(lights))
+    # The output images are independent of each other: made at once.
+    albedo_map, confidence_map, lights_used, depth_map = parallel.together(
+        lambda: on_mask(solution.albedo), lambda: on_mask(confidence),
+        lambda: on_mask(solution.lights_used, 0, np.uint8), lambda: depth.astype(np.float32))
     unsolved = int((~solution.solved).sum())
     return Reconstruction(
         mask=mask,
         normals=normals,
-        albedo=on_mask(solution.albedo),
-        depth=depth.astype(np.float32),
-        confidence=on_mask(confidence),
+        albedo=albedo_map,
+        depth=depth_map,
+        confidence=confidence_map,
         lights_used=lights_used,
         ridges=ridges,
         fingerprint=fingerprint,

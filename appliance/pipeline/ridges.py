@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 from scipy import fft
 
+from appliance.pipeline import parallel
 from appliance.pipeline.integrate import FFT_WORKERS
 
 PPI_500_MM = 25.4 / 500.0
@@ -109,12 +110,15 @@ def relief_slopes(
               along_rows[0] * along_cols[1] - along_rows[1] * along_cols[0]]
     length = np.maximum(_length(smooth), np.float32(1e-12)) * np.where(smooth[2] < 0, np.float32(-1), np.float32(1))
     height = np.maximum(_dot(normal, smooth) / length, np.float32(1e-3))
-    slopes = []
-    for tangent in (along_cols, along_rows):
+
+    def slope_along(tangent: list[np.ndarray]) -> np.ndarray:
         slope = -_dot(normal, tangent) / (np.maximum(_length(tangent), np.float32(1e-12)) * height)
         slope = np.where(mask, np.clip(slope, -MAX_RELIEF_SLOPE, MAX_RELIEF_SLOPE), np.float32(0.0))
         slope -= masked_blur(slope, mask, SLOPE_DETREND_MM / pitch_mm)
-        slopes.append(np.where(mask, slope, np.float32(0.0)).astype(np.float32))
+        return np.where(mask, slope, np.float32(0.0)).astype(np.float32)
+
+    # The two directions' slopes are independent: on the pipeline's threads.
+    slopes = parallel.map_pieces(slope_along, [along_cols, along_rows])
     return slopes[0], slopes[1]
 
 
