@@ -44,11 +44,15 @@ def test_capture_and_reconstruct_never_import_the_web_stack_or_pyamg(tmp_path):
     # A small simulated rig keeps this quick; the command's modules are what matters.
     small = {"APPLIANCE_CAMERA__WIDTH": "160", "APPLIANCE_CAMERA__HEIGHT": "128",
              "APPLIANCE_RIG__PIXEL_PITCH_MM": "0.16", "APPLIANCE_STORE__PATH": str(tmp_path / "store")}
-    modules = modules_loaded_by(["capture", "--out", "cap"], ["reconstruct", "cap", "--out", "res"],
-                                cwd=tmp_path, env=small)
+    captured = modules_loaded_by(["capture", "--out", "cap"], cwd=tmp_path, env=small)
+    reconstructed = modules_loaded_by(["reconstruct", "cap", "--out", "res"], cwd=tmp_path, env=small)
     assert (tmp_path / "res" / "depth.npy").is_file()
-    assert "appliance.commands.reconstruct" in modules  # the child really ran it
-    assert heavy(modules, NOT_FOR_THESE_COMMANDS) == []
+    assert "appliance.commands.reconstruct" in reconstructed  # the child really ran it
+    assert heavy(captured | reconstructed, NOT_FOR_THESE_COMMANDS) == []
+    # The pipeline runs on scipy's compiled pocketfft and BLAS alone (appliance.pipeline.scipy_extension):
+    # scipy.fft's and scipy.linalg's packages would bring scipy.special and numpy.f2py, 0.3 s.
+    assert heavy(reconstructed, ("scipy", "numpy.f2py")) == sorted({"scipy.linalg._fblas",
+                                                                  "scipy.fft._pocketfft.pypocketfft"} & reconstructed)
 
 
 @pytest.mark.parametrize("command", ["leds", "emulate-leds", "reconstruct", "capture"])

@@ -25,10 +25,10 @@ import functools
 import os
 
 import numpy as np
-import scipy.fft as sfft
-from scipy.linalg import blas
 
 from appliance.errors import BadInput
+from appliance.pipeline import blas
+from appliance.pipeline import fft as sfft
 from appliance.pipeline import parallel
 
 # Slopes are clamped at about 84 degrees: beyond that n_z is noise and p, q explode.

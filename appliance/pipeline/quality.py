@@ -11,9 +11,8 @@ import dataclasses
 
 import cv2
 import numpy as np
-from scipy import fft
 
-from appliance.pipeline import parallel
+from appliance.pipeline import fft, parallel
 
 
 @dataclasses.dataclass(frozen=True)

@@ -15,9 +15,8 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy import fft
 
-from appliance.pipeline import parallel
+from appliance.pipeline import fft, parallel
 from appliance.pipeline.integrate import FFT_WORKERS
 
 PPI_500_MM = 25.4 / 500.0
