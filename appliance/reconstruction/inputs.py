@@ -5,17 +5,20 @@ settings, and the frames and gain maps corrected by the capture's calibration.""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from appliance.calibration.apply import apply_calibration, calibrated_gains, calibrated_pitch_mm, undistort_frames
 from appliance.calibration.record import CalibrationRecord, read_record_if_present
-from appliance.capture.sequencer import CapturedFrames
 from appliance.config import AppConfig, PipelineConfig
 from appliance.errors import BadInput, CalibrationUnusable, InvalidCalibration
 from appliance.pipeline.lights import LightSet
 from appliance.pipeline.reconstruct import ReconstructionSettings
 from appliance.storage.capture_folder import CaptureData
+
+if TYPE_CHECKING:  # the sequencer's module (and its acceptance checks) only for captures taken here
+    from appliance.capture.sequencer import CapturedFrames
 
 # The installed calibration's folder inside the state directory.
 CALIBRATION_FOLDER = "calibration"
