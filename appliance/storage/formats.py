@@ -114,6 +114,11 @@ def normals_preview(normals: np.ndarray) -> np.ndarray:
     return np.clip(rgb, 0, 255).astype(np.uint8)[..., ::-1]
 
 
+def confidence_preview(confidence: np.ndarray) -> np.ndarray:
+    """8-bit preview of a confidence map in [0, 1], black off the mask."""
+    return np.clip(np.nan_to_num(confidence) * 255, 0, 255).astype(np.uint8)
+
+
 def grey_preview(values: np.ndarray) -> np.ndarray:
     """8-bit preview of a float map scaled to its 1st-99th percentile, black off the mask."""
     finite = np.isfinite(values)

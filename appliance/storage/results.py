@@ -31,26 +31,46 @@ def _write(path: Path, data: bytes) -> None:
         handle.write(data)
 
 
+# Threads encoding the PNGs while the calling thread writes the arrays: OpenCV and numpy let
+# go of the GIL while they deflate and convert, so a 2-core board writes in less time.
+WRITE_THREADS = 2
+
+
 def write_result_files(folder: Path, result: Reconstruction) -> tuple[float, float]:
     """Write every file of the results folder but ``result.json`` into ``folder``.
 
     Returns ``depth.png``'s ``(offset, scale)`` in the depth's unit, for ``write_summary``.
+    Every file is written (or the first error raised) once this returns.
     """
-    np.save(folder / "normals.npy", result.normals)
-    np.save(folder / "depth.npy", result.depth)
-    np.save(folder / "albedo.npy", result.albedo)
-    np.save(folder / "confidence.npy", result.confidence)
-    _write(folder / "mask.png", formats.png_bytes(result.mask.astype(np.uint8) * 255))
-    _write(folder / "normals.png", formats.png_bytes(formats.normals_preview(result.normals)))
-    _write(folder / "albedo.png", formats.png_bytes(formats.grey_preview(result.albedo)))
-    _write(folder / "confidence.png", formats.png_bytes(
-        np.clip(np.nan_to_num(result.confidence) * 255, 0, 255).astype(np.uint8)))
-    depth_png, offset, scale = formats.depth_png(result.depth)
-    _write(folder / "depth.png", depth_png)
-    _write(folder / "ridges.png", formats.png_bytes(result.ridges))
-    if result.fingerprint is not None:
-        _write(folder / "fingerprint.png", formats.png_bytes(result.fingerprint, dpi=25.4 / PPI_500_MM))
-    return offset, scale
+    def png(name: str, image: Callable[[], np.ndarray], **options) -> None:
+        _write(folder / name, formats.png_bytes(image(), **options))
+
+    def depth() -> tuple[float, float]:
+        depth_png, offset, scale = formats.depth_png(result.depth)
+        _write(folder / "depth.png", depth_png)
+        return offset, scale
+
+    from concurrent.futures import ThreadPoolExecutor  # only writers of whole results folders need it
+
+    with ThreadPoolExecutor(max_workers=WRITE_THREADS) as pool:
+        # The longest first, so that neither thread is left with a long one at the end.
+        encoded = [pool.submit(png, "normals.png", lambda: formats.normals_preview(result.normals))]
+        depth_scale = pool.submit(depth)
+        encoded += [
+            depth_scale,
+            pool.submit(png, "albedo.png", lambda: formats.grey_preview(result.albedo)),
+            pool.submit(png, "ridges.png", lambda: result.ridges),
+            pool.submit(png, "confidence.png", lambda: formats.confidence_preview(result.confidence)),
+            pool.submit(png, "mask.png", lambda: result.mask.astype(np.uint8) * 255),
+        ]
+        if result.fingerprint is not None:
+            encoded.append(pool.submit(png, "fingerprint.png", lambda: result.fingerprint, dpi=25.4 / PPI_500_MM))
+        for name in ("normals", "depth", "albedo", "confidence"):
+            np.save(folder / f"{name}.npy", getattr(result, name))
+        # Leaving the pool waits for every encoder, after an error here too (then that error is raised).
+    for job in encoded:
+        job.result()  # the first encoder's error, if one failed
+    return depth_scale.result()
 
 
 def write_summary(
