@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 from appliance import __version__
 from appliance.commands import COMMANDS, module_name
 from appliance.errors import ApplianceError, BadInput
+from appliance.permanent import own_process, permanent
 
 if TYPE_CHECKING:
     from appliance.config import AppConfig
@@ -58,8 +59,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run the command line ``argv``; without it, the process's own (``sys.argv``), whose
+    start-up objects then live as long as the process (``appliance.permanent``)."""
+    if argv is None:
+        own_process()
+    with permanent():  # the command's modules, imported as its arguments are parsed
+        args = build_parser().parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from appliance.commands.options import parse_led_list, progress_printer, read_capture_argument
 from appliance.interchange import nbis_engine
+from appliance.permanent import permanent
 from appliance.storage.atomic import atomic_folder
 
 
@@ -34,7 +35,8 @@ def run(args: argparse.Namespace, config_loader) -> int:
     # stages of ``timings_s``): with the start-up before ``run`` they make the process's time.
     steps_s: dict[str, float] = {}
     clock = time.perf_counter()
-    config = config_loader()
+    with permanent():
+        config = config_loader()
     steps_s["config"] = time.perf_counter() - clock
     # The same steps' own durations on the worker thread, overlapped with the main thread's.
     background_s: dict[str, float] = {}
@@ -45,9 +47,10 @@ def run(args: argparse.Namespace, config_loader) -> int:
                                 max_leds=config.pipeline.max_leds)
         # Imported here, not at the top, so that they load while the frames are decoded
         # (and so that ``reconstruct --help`` needs neither scipy nor the pipeline).
-        from appliance.reconstruction.assess import assess
-        from appliance.reconstruction.inputs import reconstruction_settings
-        from appliance.reconstruction.run import run_pipeline, write_result_folder
+        with permanent():
+            from appliance.reconstruction.assess import assess
+            from appliance.reconstruction.inputs import reconstruction_settings
+            from appliance.reconstruction.run import run_pipeline, write_result_folder
 
         steps_s["import"] = time.perf_counter() - clock
         data = timed(steps_s, "read", reading.result)
