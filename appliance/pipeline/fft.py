@@ -78,21 +78,21 @@ def _workers(workers: int | None) -> int:
     return workers
 
 
+def _along(x: np.ndarray, n: int | None, axis: int) -> tuple[np.ndarray, list[int]]:
+    """``x`` cut or zero-padded to ``n`` along ``axis`` (as is without ``n``), and that axis in a list."""
+    axes = _axes(x, (axis,))
+    return (x if n is None else _sized(x, (n,), axes)), axes
+
+
 def fft(x, n: int | None = None, axis: int = -1, norm: str | None = None, *, workers: int | None = None):
     """Discrete Fourier transform along ``axis``, cut or zero-padded to ``n``."""
-    x = _floating(x)
-    axes = _axes(x, (axis,))
-    if n is not None:
-        x = _sized(x, (n,), axes)
+    x, axes = _along(_floating(x), n, axis)
     return _pocketfft.c2c(x, axes, True, _normalisation(norm, True), None, _workers(workers))
 
 
 def rfft(x, n: int | None = None, axis: int = -1, norm: str | None = None, *, workers: int | None = None):
     """Transform of real ``x`` along ``axis`` (its non-negative frequencies), cut or zero-padded to ``n``."""
-    x = _real(x)
-    axes = _axes(x, (axis,))
-    if n is not None:
-        x = _sized(x, (n,), axes)
+    x, axes = _along(_real(x), n, axis)
     return _pocketfft.r2c(x, axes, True, _normalisation(norm, True), None, _workers(workers))
 
 
