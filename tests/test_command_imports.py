@@ -68,7 +68,8 @@ def test_help_lists_every_command_without_importing_any(tmp_path):
     assert heavy(modules, ("pydantic", "numpy")) == []
 
 
-def test_reconstruct_help_needs_neither_scipy_nor_the_configuration(tmp_path):
-    # reconstruct imports the pipeline (scipy) and pydantic only once it runs, while its frames decode.
+def test_reconstruct_help_needs_neither_numpy_nor_the_configuration(tmp_path):
+    # reconstruct imports numpy, OpenCV, the pipeline and pydantic only once it runs, after it
+    # has started NFIQ 2's model, which builds meanwhile.
     modules = modules_loaded_by(["reconstruct", "--help"], cwd=tmp_path)
-    assert heavy(modules, ("scipy", "pydantic", "appliance.pipeline.reconstruct", "appliance.config")) == []
+    assert heavy(modules, ("numpy", "cv2", "scipy", "pydantic", "appliance.pipeline", "appliance.config")) == []

@@ -6,10 +6,13 @@ import argparse
 import sys
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from appliance.storage.atomic import check_can_create
-from appliance.storage.capture_folder import CaptureData, read_input_folder
 from appliance.validation import PITCH_RANGE_MM, in_range
+
+if TYPE_CHECKING:
+    from appliance.storage.capture_folder import CaptureData
 
 
 def parse_led_list(text: str) -> list[int]:
@@ -32,6 +35,9 @@ def read_capture_argument(args: argparse.Namespace, *, max_leds: int) -> Capture
     DiLiGenT) folder of at most ``max_leds`` LED images, and keeps only ``--leds`` when
     given.
     """
+    # numpy and OpenCV load only once a command reads (not for its --help).
+    from appliance.storage.capture_folder import read_input_folder
+
     pitch_mm = None if args.pitch_mm is None else in_range(args.pitch_mm, PITCH_RANGE_MM, what="--pitch-mm")
     check_can_create(args.out, what="--out")
     data = read_input_folder(args.folder, pixel_pitch_mm=pitch_mm, max_leds=max_leds)

@@ -1,9 +1,9 @@
 """``appliance reconstruct DIR --out OUT``: a capture or DiLiGenT folder into a results folder.
 
 A person waits for this at the kiosk, so the work that does not hold the GIL runs beside
-the work that does: NFIQ 2's model is built from the start, the frames are decoded while
-the pipeline's modules (scipy) are imported, and the print is scored while the results are
-written.
+the work that does: NFIQ 2's model is built from the start (before numpy, OpenCV and
+pydantic load), the frames are decoded while the pipeline's modules are imported, and the
+print is scored while the results are written (their PNGs on threads of their own).
 """
 
 from __future__ import annotations

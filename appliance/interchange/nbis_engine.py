@@ -13,11 +13,12 @@ from __future__ import annotations
 import dataclasses
 import functools
 import threading
-
-import cv2
-import numpy as np
+from typing import TYPE_CHECKING
 
 from appliance.errors import ApplianceError, BadInput
+
+if TYPE_CHECKING:
+    import numpy as np
 
 try:
     import nbis as _nbis
@@ -97,6 +98,11 @@ def _require() -> None:
 
 
 def _png(image: np.ndarray) -> bytes:
+    # Imported here: reconstruct starts NFIQ 2's model (``prepare_nfiq2``) before numpy and
+    # OpenCV load, so that the model builds while they do.
+    import cv2
+    import numpy as np
+
     if image.dtype != np.uint8 or image.ndim != 2:
         raise BadInput(f"a print must be an 8-bit greyscale image, got {image.dtype} with shape {image.shape}")
     ok, encoded = cv2.imencode(".png", image)
