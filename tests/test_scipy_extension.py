@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import scipy.fft
 from scipy.linalg import blas as scipy_blas
 
 from appliance.pipeline import blas, fft
+from tests.conftest import subprocess_env
 
 
 def same(ours: np.ndarray, theirs: np.ndarray) -> bool:
@@ -76,3 +80,13 @@ def test_bad_arguments_are_refused_as_scipy_refuses_them(image):
         fft.rfft(image, workers=0)
     with pytest.raises(ValueError, match="data points"):
         fft.rfft(image, n=0)
+
+
+def test_scipy_fft_imported_after_the_pipeline_shares_its_module():
+    # The daemon's simulator imports scipy.fft after the pipeline has loaded pocketfft alone.
+    child = ("import numpy as np; from appliance.pipeline import fft; import scipy.fft; "
+             "x = np.ones((4, 6), np.float32); "
+             "assert np.array_equal(fft.dctn(x, norm='ortho'), scipy.fft.dctn(x, norm='ortho')); print('ok')")
+    done = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, env=subprocess_env(),
+                          timeout=60)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
