@@ -69,6 +69,18 @@ def test_unrolling_the_true_surface_reproduces_the_truth_print():
     assert genuine >= 0.4 * nbis.bozorth3(reference, reference) and genuine > 100
 
 
+@pytest.mark.parametrize("roll_deg, pitch_deg", [(8.0, 4.0), (-8.0, -4.0)])
+def test_a_rolled_and_pitched_finger_unrolls_at_true_scale(roll_deg, pitch_deg):
+    # Taken along image rows from a fixed column, this finger's print was sheared: up to
+    # 7.7 % (8 deg, 4 deg) and 4.6 % off on its worst block, 1.0-1.4 % median. The default
+    # finger's section is flatter than round, so that its roll shows in its shape.
+    scene = SceneConfig(tip_offset_mm=2.0, roll_deg=roll_deg, pitch_deg=pitch_deg)
+    rolled = _print_of_the_true_surface(scene)
+    truth = truth_print(scene)
+    errors = np.abs(spacing_errors(rolled.image, rolled.usable, truth.image, truth.mask, pitch_mm=PPI_500_MM))
+    assert errors.size >= 30 and errors.max() < 0.015 and np.median(errors) < 0.003
+
+
 def test_the_print_is_seen_as_a_contact_print_is_not_mirrored():
     rolled = _print_of_the_true_surface(SMALL_FINGER)
     truth = truth_print(SMALL_FINGER)

@@ -1,9 +1,16 @@
 """The unrolling's building blocks against their plain definitions."""
 
 import numpy as np
+import pytest
 
+from appliance.config import SceneConfig
+from appliance.pipeline.finger_frame import roll_of_sections, sections, shaft_lines
 from appliance.pipeline.quality import _quartiles, block_figures
-from appliance.pipeline.unroll import _interp_rows
+from appliance.pipeline.lines import interp_rows
+from appliance.pipeline.unroll import SKIN_BAND_MM, finger_pitch, skin_bands, smooth_along_lines
+from appliance.simulation.finger import make_finger
+
+POSED_SHAPE, POSED_PITCH = (240, 320), 0.064
 
 
 def test_rows_interpolated_at_once_are_each_rows_own_interpolation():
@@ -12,7 +19,7 @@ def test_rows_interpolated_at_once_are_each_rows_own_interpolation():
     y = rng.normal(size=(5, 40))
     valid = rng.random((5, 40)) > 0.3
     queries = np.sort(rng.uniform(x.min() - 1, x.max() + 1, (5, 25)), axis=1)
-    together = _interp_rows(queries, x, y, valid)
+    together = interp_rows(queries, x, y, valid)
     for k in range(5):
         on = valid[k]
         inside = (queries[k] >= x[k, on].min()) & (queries[k] <= x[k, on].max())
@@ -50,3 +57,71 @@ def test_block_period_of_ridges_with_a_fork_is_their_mean():
         image, mean_period = _forked_stripes(9.0, (32.0 + shift, 32.0))
         blocks = block_figures(image, np.ones(image.shape, bool), pitch_mm=1.0, centres_px=np.array([[32, 32]]))
         assert abs(blocks.period_mm[0] / mean_period - 1) < 0.03
+
+
+def _posed_finger(roll_deg: float, pitch_deg: float):
+    """The default finger (15 mm wide, 6 mm high: a section flatter than round) posed on a small grid."""
+    scene = SceneConfig(tip_offset_mm=2.0, roll_deg=roll_deg, pitch_deg=pitch_deg)
+    return scene, make_finger(POSED_SHAPE, POSED_PITCH, scene)
+
+
+@pytest.mark.parametrize("roll_deg, pitch_deg", [(0.0, 0.0), (8.0, 4.0), (-6.0, -3.0)])
+def test_the_pose_is_found_from_the_surface_alone(roll_deg, pitch_deg):
+    _, surface = _posed_finger(roll_deg, pitch_deg)
+    depth = np.where(surface.mask, surface.height_mm, np.nan)
+    factor = max(1, int(round(SKIN_BAND_MM / POSED_PITCH)))
+    pitch = finger_pitch(depth, surface.mask, factor=factor, pixel_pitch_mm=POSED_PITCH)
+    assert abs(np.degrees(pitch) - pitch_deg) < 0.2
+    cut = sections(depth, surface.mask, pitch_rad=pitch, pixel_pitch_mm=POSED_PITCH)
+    bands = skin_bands(cut.depth, cut.mask, factor=factor)
+    along = np.broadcast_to(bands.cols * POSED_PITCH, bands.valid.shape)
+    heights = smooth_along_lines(bands.depth, bands.valid, positions_mm=along, step_mm=POSED_PITCH,
+                                 line_step_mm=POSED_PITCH * factor)[0]
+    shaft = shaft_lines(bands.valid, line_mm=POSED_PITCH * factor, pixel_pitch_mm=POSED_PITCH)
+    assert shaft.sum() * POSED_PITCH * factor > 3.0
+    roll = roll_of_sections(heights, bands.valid, bands.cols * POSED_PITCH, shaft)
+    assert abs(np.degrees(roll) - roll_deg) < 0.3
+
+
+def test_each_section_is_a_plane_across_the_pitched_axis():
+    _, surface = _posed_finger(5.0, 4.0)
+    depth = np.where(surface.mask, surface.height_mm, np.nan)
+    cut = sections(depth, surface.mask, pitch_rad=np.radians(4.0), pixel_pitch_mm=POSED_PITCH)
+    rows = np.broadcast_to(np.arange(cut.mask.shape[0])[:, None], cut.mask.shape)
+    # The camera point of every sample, from its image row and the image's depth there...
+    below = np.floor(cut.image_rows).astype(int)
+    cols = np.broadcast_to(cut.left + np.arange(cut.mask.shape[1]), cut.mask.shape)
+    whole = cut.mask & (below >= 0) & (below < POSED_SHAPE[0] - 1)
+    whole[whole] &= surface.mask[below[whole], cols[whole]] & surface.mask[below[whole] + 1, cols[whole]]
+    fraction = (cut.image_rows - below)[whole]
+    z = (1 - fraction) * depth[below[whole], cols[whole]] + fraction * depth[below[whole] + 1, cols[whole]]
+    y = ((POSED_SHAPE[0] - 1) / 2.0 - cut.image_rows[whole]) * POSED_PITCH
+    eta = np.cos(np.radians(4.0)) * y + np.sin(np.radians(4.0)) * z
+    # ... lies on its row's plane, and the sections give that point back.
+    np.testing.assert_allclose(eta, cut.eta_mm(rows)[whole], atol=1e-6)
+    back_y, back_z = cut.camera_yz(rows[whole], cut.depth[whole])
+    np.testing.assert_allclose(back_y, y, atol=1e-5)
+    np.testing.assert_allclose(back_z, z, atol=1e-5)
+    # The sections hold the whole finger (a pixel pitch apart along its axis, not in y).
+    columns = np.flatnonzero(surface.mask.any(axis=0))
+    assert cut.left == columns[0] and cut.mask.shape[1] == columns[-1] + 1 - columns[0]
+    assert cut.mask.any(axis=0).all()
+    assert abs(cut.mask.sum() / surface.mask.sum() - 1) < 0.05
+
+
+def test_a_level_finger_is_cut_along_the_image_rows():
+    _, surface = _posed_finger(0.0, 0.0)
+    depth = np.where(surface.mask, surface.height_mm, np.nan)
+    cut = sections(depth, surface.mask, pitch_rad=0.0, pixel_pitch_mm=POSED_PITCH)
+    rows = cut.first_row + np.arange(cut.mask.shape[0])
+    cols = np.s_[cut.left : cut.left + cut.mask.shape[1]]
+    np.testing.assert_allclose(cut.image_rows, np.broadcast_to(rows[:, None], cut.image_rows.shape), atol=1e-4)
+    np.testing.assert_array_equal(cut.mask, surface.mask[rows, cols])
+    np.testing.assert_allclose(cut.depth[cut.mask], depth[rows, cols][cut.mask], atol=1e-6)
+
+
+def test_a_round_section_has_no_roll_to_tell():
+    across = np.linspace(-5.5, 5.5, 200)
+    heights = np.sqrt(36.0 - across**2)
+    rows = np.repeat(heights[None, :], 12, axis=0)
+    assert roll_of_sections(rows, np.ones(rows.shape, bool), across, np.ones(12, bool)) == 0.0

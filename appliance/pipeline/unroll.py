@@ -1,13 +1,14 @@
 """The map between the camera's image and the skin laid flat, at true scale both ways.
 
 The finger's smooth shape (depth smoothed over more skin than a ridge period) gives arc
-length along every row from the finger's central column (``u``) and along that central
-column (``v``): a print pixel ``(row, col)`` at ``output_pitch_mm`` is the skin point at
-``u = u0 + col * pitch``, ``v = v0 - row * pitch``. Rows of the image cross the finger,
-so this is the geometry of a rolled print; the print is seen as a contact print is, tip
-up and not mirrored (the camera looks at the pad from outside the finger, as a scanner's
-platen does), so image x and print columns run the same way.
-"""
+length along every section across the finger's axis from the pad's centre line (``u``)
+and along that centre line (``v``): a print pixel ``(row, col)`` at ``output_pitch_mm``
+is the skin point at ``u = u0 + col * pitch``, ``v = v0 - row * pitch``. The sections and
+the centre line are the finger's own, whatever its pose (``finger_frame``: its pitch
+from the surface's top line, its roll from its sections' symmetry), so this is the
+geometry of a rolled print; the print is seen as a contact print is, tip up and not
+mirrored (the camera looks at the pad from outside the finger, as a scanner's platen
+does), so image x and print columns run the same way."""
 
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ import numpy as np
 
 from appliance.camera_frame import pixel_to_mm
 from appliance.pipeline import parallel
+from appliance.pipeline.finger_frame import pitch_of_shaft, roll_of_sections, sections, shaft_lines
+from appliance.pipeline.lines import interp_rows
 from appliance.pipeline.mask import largest_part
 from appliance.pipeline.ridges import (
     MIN_PROJECTED_PERIOD_PX,
@@ -104,19 +107,6 @@ def skin_bands(depth: np.ndarray, mask: np.ndarray, *, factor: int) -> SkinBands
         top=top,
         left=left,
     )
-
-
-def _interp_rows(queries: np.ndarray, x: np.ndarray, y: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
-    """``np.interp(queries[k], x[k, valid[k]], y[k, valid[k]])`` for every row ``k`` at once
-    (each row's ``x`` rising on its valid entries, every row with one), NaN outside a row's
-    range: the rows are laid end to end, each shifted past the last, so one call does them
-    all."""
-    valid = np.ones(x.shape, bool) if valid is None else valid
-    low = np.where(valid, x, np.inf).min(axis=1)
-    high = np.where(valid, x, -np.inf).max(axis=1)
-    shift = np.arange(x.shape[0]) * (float(np.max(high - low)) + 1.0) - low
-    values = np.interp(queries + shift[:, None], (x + shift[:, None])[valid], y[valid])
-    return np.where((queries < low[:, None]) | (queries > high[:, None]), np.nan, values)
 
 
 def _chord_lengths(heights: np.ndarray, valid: np.ndarray, positions: np.ndarray) -> np.ndarray:
@@ -206,7 +196,7 @@ def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.nd
 
     def weighted_sums(values: np.ndarray) -> list[np.ndarray]:
         # Samples past a line's end get no weight; any finite value does there.
-        weighted = weight * np.nan_to_num(_interp_rows(grid, param_mm, values, valid))
+        weighted = weight * np.nan_to_num(interp_rows(grid, param_mm, values, valid))
         return [correlate(weighted, kernels[k]) for k in range(3)]
 
     # Eight independent correlations (the two longest pieces first), on the pipeline's threads.
@@ -282,41 +272,101 @@ def smooth_shape(bands: SkinBands, *, pixel_pitch_mm: float) -> np.ndarray:
 
 def skin_coordinates(
     bands: SkinBands, depth: np.ndarray, mask: np.ndarray, *, pixel_pitch_mm: float
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """Arc-length coordinates on the smooth finger surface.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Arc-length coordinates on the smooth finger surface, on the finger's sections.
 
+    ``depth`` (h, W) and ``mask`` are the sections' (``finger_frame.Sections``: row ``i``
+    a plane across the finger's axis, depth its height there) and ``bands`` their bands.
     Arc lengths are those of the depth smoothed over ``SHAPE_SMOOTHING_MM`` of skin
-    (``smooth_along_lines``) along each band of rows, and along the image's central column
-    (``depth`` (H, W) and ``mask`` there, at every row: at the tip a row is several of skin).
+    (``smooth_along_lines``) along each band, counted from the pad's centre line
+    (``_centre_line``), and along that line (at every row: at the tip a row is several of
+    skin).
 
     Returns
     -------
-    u : (h, w) float64
-        Arc length along each band from the central column, mm (negative to the left), at
+    u : (hb, w) float64
+        Arc length along each band from the centre line, mm (negative to the left), at
         every column of the bands.
-    v : (H,) float64
-        Arc length up the central column from the last row, mm (larger towards the tip,
+    v : (h,) float64
+        Arc length up the centre line from the last row, mm (larger towards the tip,
         which is towards the image's top).
-    centre_col : int
     """
     valid = bands.valid
-    centre_col = int(round(np.average(np.arange(mask.shape[1]), weights=mask.sum(axis=0))))
     along = np.broadcast_to(bands.cols * pixel_pitch_mm, valid.shape)
-    u = _monotone(smooth_along_lines(bands.depth, valid, positions_mm=along, step_mm=pixel_pitch_mm,
-                                     line_step_mm=pixel_pitch_mm * bands.factor)[1], valid, along)
-    u -= u[:, centre_col - bands.left : centre_col - bands.left + 1]
-    # The central column bottom to top, against the image's rows, smoothed first along
-    # every row (by the same fit, over a strip whose ends barely reach the centre's fit:
-    # its heights move by under a micrometre against whole rows').
+    heights, arc = smooth_along_lines(bands.depth, valid, positions_mm=along, step_mm=pixel_pitch_mm,
+                                      line_step_mm=pixel_pitch_mm * bands.factor)
+    u = _monotone(arc, valid, along)
+    roll = roll_of_sections(heights, valid, bands.cols * pixel_pitch_mm,
+                            shaft_lines(valid, line_mm=pixel_pitch_mm * bands.factor, pixel_pitch_mm=pixel_pitch_mm))
+    centre = _centre_line(heights, valid, bands, roll, mask, pixel_pitch_mm=pixel_pitch_mm)
+    u -= _at_columns(u, centre - bands.left)[:, None]
+    # The centre line bottom to top, against the rows, smoothed first along every row (by
+    # the same fit, over a strip whose ends barely reach the centre line's fit: its heights
+    # move by under a micrometre against whole rows').
+    rows = np.arange(mask.shape[0], dtype=float)
+    centre_cols = np.interp(bands.band_rows(rows), np.arange(centre.size), centre)
     half = int(np.ceil(4 * SHAPE_SMOOTHING_MM / pixel_pitch_mm))
-    strip = np.s_[:, max(centre_col - half, 0) : centre_col + half + 1]
+    strip = np.s_[:, max(int(np.floor(centre_cols.min())) - half, 0) : int(np.ceil(centre_cols.max())) + half + 1]
     strip_positions = np.broadcast_to(np.arange(mask.shape[1])[strip[1]] * pixel_pitch_mm, mask[strip].shape)
     across = smooth_along_lines(depth[strip], mask[strip], positions_mm=strip_positions, step_mm=pixel_pitch_mm)[0]
-    column = across[::-1, centre_col - strip[1].start][None, :]
-    on = mask[::-1, centre_col][None, :]
-    up = np.arange(mask.shape[0], dtype=float)[None, :] * pixel_pitch_mm
-    v = _monotone(smooth_along_lines(column, on, positions_mm=up, step_mm=pixel_pitch_mm)[1], on, up)[0, ::-1]
-    return u, v, centre_col
+    picked = _at_columns(across, centre_cols - strip[1].start)
+    on = mask[np.arange(rows.size), np.clip(np.rint(centre_cols).astype(int), 0, mask.shape[1] - 1)]
+    # The centre line lies in the plane of the axis and the rolled pad's direction, where
+    # its height above the axis is the section height over cos(roll).
+    line = (picked / np.cos(roll))[::-1][None, :]
+    up = rows[None, :] * pixel_pitch_mm
+    v = _monotone(smooth_along_lines(line, on[::-1][None, :], positions_mm=up, step_mm=pixel_pitch_mm)[1],
+                  on[::-1][None, :], up)[0, ::-1]
+    return u, v
+
+
+def _centre_line(heights: np.ndarray, valid: np.ndarray, bands: SkinBands, roll_rad: float, mask: np.ndarray, *,
+                 pixel_pitch_mm: float) -> np.ndarray:
+    """The pad's centre line: ``(hb,)`` image column (fractional) where it crosses each band.
+
+    There the section's normal points along the rolled pad's direction: its slope is
+    ``-tan(roll)`` (the highest point of a finger lying flat). The line lies in the plane
+    of the finger's axis and that direction, so its column moves with its height,
+    ``col = c + tan(roll) height / pitch``; ``c`` is the median over the bands' own
+    crossings (each found on a smoothed section, where one band's slope noise would move
+    it by tens of micrometres), and each band's crossing is then where that plane meets it.
+    """
+    inner = valid.copy()
+    inner[:, 1:] &= valid[:, :-1]
+    inner[:, :-1] &= valid[:, 1:]
+    inner[:, [0, -1]] = False
+    slope = np.gradient(heights, pixel_pitch_mm, axis=1) + np.tan(roll_rad)
+    rising = (inner & (slope > 0)).sum(axis=1)
+    rank = np.cumsum(inner, axis=1) - 1
+    last_up = np.argmax(inner & (rank == (rising - 1)[:, None]), axis=1)
+    first_down = np.argmax(inner & (rank == rising[:, None]), axis=1)
+    lines = np.arange(valid.shape[0])
+    crosses = (rising > 0) & (rising < inner.sum(axis=1)) & (first_down > last_up)
+    s_up, s_down = slope[lines, last_up], slope[lines, first_down]
+    at = last_up + (first_down - last_up) * s_up / np.where(crosses, s_up - s_down, 1.0)
+    height_at = heights[lines, last_up] + (heights[lines, first_down] - heights[lines, last_up]) * (
+        (at - last_up) / np.maximum(first_down - last_up, 1))
+    shift = np.tan(roll_rad) / pixel_pitch_mm
+    if crosses.any():
+        offset = float(np.median((bands.left + at - shift * height_at)[crosses]))
+    else:
+        offset = float(np.average(np.arange(mask.shape[1]), weights=mask.sum(axis=0))) - shift * float(
+            np.median(heights[valid])) if valid.any() else 0.0
+    centre = np.full(valid.shape[0], offset)
+    for _ in range(3):  # the plane meets each band where its height is: a fixed point, fast to converge
+        centre = np.clip(centre, bands.cols[0], bands.cols[-1])
+        centre = offset + shift * _at_columns(heights, centre - bands.left)
+    return np.clip(centre, bands.cols[0], bands.cols[-1])
+
+
+def _at_columns(values: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """``values`` (h, w) interpolated along each row at its own fractional column
+    ``columns`` (h,), within the row."""
+    left = np.clip(np.floor(columns).astype(int), 0, max(values.shape[1] - 2, 0))
+    right = np.minimum(left + 1, values.shape[1] - 1)
+    fraction = np.clip(columns - left, 0.0, 1.0)
+    lines = np.arange(values.shape[0])
+    return values[lines, left] + fraction * (values[lines, right] - values[lines, left])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -393,49 +443,66 @@ def print_geometry(
 ) -> PrintGeometry:
     """The rolled print's grid over the finger in ``mask``, from its depth (mm).
 
+    The skin is laid flat in the finger's own frame (``finger_frame``): on sections across
+    its axis, whatever its pitch, from the pad's centre line, whatever its roll.
+
     Parameters
     ----------
     depth : (H, W) float, mm, NaN off the mask
     mask : (H, W) bool, not empty
     """
-    bands = skin_bands(depth, mask, factor=max(1, int(round(SKIN_BAND_MM / pixel_pitch_mm))))
-    u, v, _ = skin_coordinates(bands, depth, mask, pixel_pitch_mm=pixel_pitch_mm)
-    rows_on = np.flatnonzero(mask.any(axis=1))
+    factor = max(1, int(round(SKIN_BAND_MM / pixel_pitch_mm)))
+    cut = sections(depth, mask, pitch_rad=finger_pitch(depth, mask, factor=factor, pixel_pitch_mm=pixel_pitch_mm),
+                   pixel_pitch_mm=pixel_pitch_mm)
+    bands = skin_bands(cut.depth, cut.mask, factor=factor)
+    u, v = skin_coordinates(bands, cut.depth, cut.mask, pixel_pitch_mm=pixel_pitch_mm)
+    rows_on = np.flatnonzero(cut.mask.any(axis=1))
     u_on = u[bands.valid]
     grid_u = np.arange(u_on.min(), u_on.max() + output_pitch_mm, output_pitch_mm)
     grid_v = np.arange(v[rows_on[0]], v[rows_on[-1]] - output_pitch_mm, -output_pitch_mm)
-    # v falls monotonically down the image; np.interp wants it rising.
+    # v falls monotonically down the sections; np.interp wants it rising.
     source_rows = np.interp(-grid_v, -v, np.arange(len(v)))
     # Every band read at the print's u, then each print row between its two bands.
     band_cols = np.broadcast_to(bands.cols, u.shape)
-    cols_at = _interp_rows(np.broadcast_to(grid_u, (u.shape[0], grid_u.size)), u, band_cols)
+    cols_at = interp_rows(np.broadcast_to(grid_u, (u.shape[0], grid_u.size)), u, band_cols)
     reached = np.isfinite(cols_at)
     cols_at = np.where(reached, cols_at, np.where(grid_u[None, :] < u[:, :1], bands.cols[0], bands.cols[-1]))
     band_row = bands.band_rows(source_rows)
     lower = np.clip(np.floor(band_row).astype(int), 0, u.shape[0] - 1)
     upper = np.clip(lower + 1, 0, u.shape[0] - 1)
     fraction = np.clip(band_row - lower, 0.0, 1.0)[:, None]
-    map_cols = (cols_at[lower] + fraction * (cols_at[upper] - cols_at[lower])).astype(np.float32)
-    map_rows = np.repeat(source_rows[:, None], len(grid_u), axis=1).astype(np.float32)
-    on_finger = cv2.remap(mask.astype(np.uint8), map_cols, map_rows, cv2.INTER_NEAREST,
+    section_cols = (cols_at[lower] + fraction * (cols_at[upper] - cols_at[lower])).astype(np.float32)
+    section_rows = np.repeat(source_rows[:, None], len(grid_u), axis=1).astype(np.float32)
+    on_finger = cv2.remap(cut.mask.astype(np.uint8), section_cols, section_rows, cv2.INTER_NEAREST,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
     on_finger &= reached[lower] & reached[upper]
+    map_rows = cv2.remap(cut.image_rows, section_cols, section_rows, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    map_cols = section_cols + np.float32(cut.left)
 
-    x, y = pixel_to_mm(map_cols, map_rows, mask.shape, pixel_pitch_mm)
-    z = cv2.remap(smooth_shape(bands, pixel_pitch_mm=pixel_pitch_mm).astype(np.float32),
-                  (map_cols - bands.left).astype(np.float32), bands.band_rows(map_rows).astype(np.float32),
-                  cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    positions = np.stack([x, y, z], axis=-1).astype(np.float32)
+    x = pixel_to_mm(map_cols, map_rows, mask.shape, pixel_pitch_mm)[0]
+    zeta = cv2.remap(smooth_shape(bands, pixel_pitch_mm=pixel_pitch_mm).astype(np.float32),
+                     (section_cols - bands.left).astype(np.float32), bands.band_rows(section_rows).astype(np.float32),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    positions = np.stack([x, *cut.camera_yz(section_rows, zeta)], axis=-1).astype(np.float32)
 
-    # Back from the image: the bands' u at every pixel of their box, v at every row.
-    box = np.s_[bands.top : min(bands.top + u.shape[0] * bands.factor, mask.shape[0]),
+    # Back from the image: the bands' u at every sample of their box, v at every section
+    # row, each read at the section through every pixel of the finger's box in the image.
+    box = np.s_[bands.top : min(bands.top + u.shape[0] * bands.factor, cut.mask.shape[0]),
                 bands.left : bands.left + u.shape[1]]
-    inside = mask[box]
     print_cols = cv2.resize(((u - grid_u[0]) / output_pitch_mm).astype(np.float32),
                             (u.shape[1], u.shape[0] * bands.factor), interpolation=cv2.INTER_LINEAR)
-    image_cols = np.where(inside, print_cols[: inside.shape[0]], np.float32(-1.0))
-    image_rows = np.where(inside, ((grid_v[0] - v[box[0]]) / output_pitch_mm).astype(np.float32)[:, None],
-                          np.float32(-1.0))
+    print_rows = np.repeat(((grid_v[0] - v[box[0]]) / output_pitch_mm).astype(np.float32)[:, None], u.shape[1], axis=1)
+    rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    image_box = np.s_[int(rows_on[0]) : int(rows_on[-1]) + 1, int(cols_on[0]) : int(cols_on[-1]) + 1]
+    inside = mask[image_box]
+    at_rows = np.nan_to_num(cut.rows_of_image(np.where(inside, depth[image_box], np.nan), top=image_box[0].start)
+                            - np.float32(bands.top))
+    at_cols = np.broadcast_to(np.arange(image_box[1].start, image_box[1].stop, dtype=np.float32)
+                              - np.float32(cut.left + bands.left), inside.shape)
+    image_cols, image_rows = (
+        np.where(inside, cv2.remap(values[: box[0].stop - box[0].start], at_cols, at_rows, cv2.INTER_LINEAR,
+                                   borderMode=cv2.BORDER_REPLICATE), np.float32(-1.0))
+        for values in (print_cols, print_rows))
     return PrintGeometry(
         map_cols=map_cols,
         map_rows=map_rows,
@@ -444,9 +511,21 @@ def print_geometry(
         image_rows=image_rows,
         positions_mm=positions,
         pitch_mm=output_pitch_mm,
-        image_box=box,
+        image_box=image_box,
         image_shape=mask.shape,
     )
+
+
+def finger_pitch(depth: np.ndarray, mask: np.ndarray, *, factor: int, pixel_pitch_mm: float) -> float:
+    """The finger's pitch (radians, + tip towards the camera) from the top line of its
+    shaft in the smooth shape of ``depth`` (H, W) on ``mask``, in bands of ``factor`` rows."""
+    bands = skin_bands(depth, mask, factor=factor)
+    shape = smooth_shape(bands, pixel_pitch_mm=pixel_pitch_mm)
+    top = np.where(bands.valid, shape, -np.inf).max(axis=1)
+    band_rows = bands.top + np.arange(shape.shape[0]) * factor + (factor - 1) / 2.0
+    y = pixel_to_mm(0.0, band_rows, mask.shape, pixel_pitch_mm)[1]
+    shaft = shaft_lines(bands.valid, line_mm=factor * pixel_pitch_mm, pixel_pitch_mm=pixel_pitch_mm)
+    return pitch_of_shaft(top, y, shaft)
 
 
 # A print smaller than this (about 6 x 8 mm, a fifth of a rolled print) is not worth a matcher's time.

@@ -1,0 +1,223 @@
+"""The finger's own frame: its pose found from the surface, and the depth cut into sections
+across its axis.
+
+A rolled print lays the skin flat section by section: each cut across the finger's axis
+is unrolled by its arc length from the pad's centre line, and the sections are laid along
+that line by its own arc length. The camera's rows are such cuts only while the finger
+lies flat. Pitched (tip raised by ``pitch``), its axis leaves the image plane and a row
+cuts the finger obliquely: the side of a section lies ``sin(pitch)`` times its drop in
+depth further along the finger than its middle (a shear of v across the print of up to 3 %
+at 2-5 degrees). Rolled (pad turned by ``roll`` about the axis), the pad's centre line
+leaves the section's highest point and, over the tip, where the sections shrink, drifts
+across the image (a shear of u of up to 10 % at 5-8 degrees if u is counted from a fixed
+column).
+
+Here the pitch comes from the line along the top of the finger's shaft (the part below
+the tip, where the finger is close to a cylinder: its top line runs parallel to the axis),
+the depth is resampled onto planes across that axis (``Sections``), and the roll comes
+from the sections' symmetry: the shaft's sections, fitted by conics, have their long axis
+across the pad, turned by the roll.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from appliance.pipeline.lines import interp_rows
+
+# The shaft (where the finger is close to a cylinder) starts this many half-widths of the
+# finger below its tip: a fingertip's cap is about a half-width long.
+SHAFT_BELOW_TIP_HALF_WIDTHS = 1.2
+# Below this much shaft the pose is not estimated (taken as level).
+MIN_SHAFT_MM = 1.0
+# Sections rounder than this (long over short axis of their fitted conic) have no
+# direction to tell a roll by: the roll is taken as none.
+MIN_SECTION_ELONGATION = 1.08
+# How many shaft sections the roll is told from, and about how many points of each.
+ROLL_SECTIONS = 24
+ROLL_SECTION_POINTS = 96
+
+
+@dataclasses.dataclass(frozen=True)
+class Sections:
+    """The depth resampled onto planes across the finger's axis.
+
+    The frame is the camera's turned about x by the finger's pitch: ``eta`` along the
+    axis (towards the tip), ``zeta`` towards the camera and perpendicular to the axis, x
+    unchanged. Row ``i`` is the plane ``eta = eta_mm(i)``, column ``j`` the image's
+    column ``left + j``; at a pitch of 0 the sections are the image's rows.
+
+    Attributes
+    ----------
+    depth : (h, w) float32
+        ``zeta`` (mm) of the surface at each sample, NaN off the finger.
+    mask : (h, w) bool
+    image_rows : (h, w) float32
+        Image row of each sample (continued off the finger).
+    first_row : int
+        Row 0 of the sections is the plane through image row ``first_row`` at a pitch of 0.
+    left : int
+        Image column of the sections' column 0 (the finger's box's first).
+    pitch_rad : float
+    image_shape : (H, W)
+    pixel_pitch_mm : float
+    """
+
+    depth: np.ndarray
+    mask: np.ndarray
+    image_rows: np.ndarray
+    first_row: int
+    left: int
+    pitch_rad: float
+    image_shape: tuple[int, int]
+    pixel_pitch_mm: float
+
+    def eta_mm(self, rows: np.ndarray) -> np.ndarray:
+        """``eta`` (mm) of (fractional) section rows."""
+        return ((self.image_shape[0] - 1) / 2.0 - self.first_row - np.asarray(rows)) * self.pixel_pitch_mm
+
+    def camera_yz(self, rows: np.ndarray, zeta_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Camera-frame ``y`` and ``z`` (mm) of points at section ``rows`` and height ``zeta_mm``."""
+        eta, cos, sin = self.eta_mm(rows), np.cos(self.pitch_rad), np.sin(self.pitch_rad)
+        return cos * eta - sin * zeta_mm, sin * eta + cos * zeta_mm
+
+    def rows_of_image(self, depth: np.ndarray, *, top: int = 0) -> np.ndarray:
+        """``(h, w)`` float32: the (fractional) section row through every pixel of ``depth``
+        (mm; NaN gives NaN), a part of the image from row ``top``."""
+        rows = top + np.arange(depth.shape[0], dtype=np.float32)[:, None]
+        coordinate = _section_coordinate(rows, depth, self.pitch_rad, self.image_shape[0], self.pixel_pitch_mm)
+        return (coordinate - self.first_row).astype(np.float32)
+
+
+def _section_coordinate(rows: np.ndarray, depth: np.ndarray, pitch_rad: float, image_height: int,
+                        pixel_pitch_mm: float) -> np.ndarray:
+    """The image row (fractional) whose plane across the finger's axis, at a pitch of 0,
+    is the plane through the points at image ``rows`` and ``depth`` (mm): their ``eta``
+    counted in rows like the image's."""
+    return rows * np.cos(pitch_rad) + (image_height - 1) / 2.0 * (1 - np.cos(pitch_rad)) \
+        - np.sin(pitch_rad) * depth / pixel_pitch_mm
+
+
+def _continued_along_lines(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``values`` (n, m) float32 continued off ``valid`` along each line (axis 1): before
+    its first valid entry by that entry, after its last by that one (a finger's column is
+    one run of skin; within a gap the last value serves); 0 on lines without one."""
+    first = np.argmax(valid, axis=1)
+    last = valid.shape[1] - 1 - np.argmax(valid[:, ::-1], axis=1)
+    lines = np.arange(valid.shape[0])
+    places = np.arange(valid.shape[1])[None, :]
+    ends = np.where(places < first[:, None], values[lines, first][:, None], values[lines, last][:, None])
+    return np.where(valid, values, np.where(valid.any(axis=1)[:, None], ends, np.float32(0.0)))
+
+
+def sections(depth: np.ndarray, mask: np.ndarray, *, pitch_rad: float, pixel_pitch_mm: float) -> Sections:
+    """``depth`` (H, W) mm, NaN off ``mask`` (H, W) bool (not empty), resampled onto planes
+    across an axis pitched by ``pitch_rad``, one a pixel pitch apart, over the columns of
+    the finger's box (``Sections``)."""
+    height = mask.shape[0]
+    rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    top, bottom, left, right = int(rows_on[0]), int(rows_on[-1]) + 1, int(cols_on[0]), int(cols_on[-1]) + 1
+    # The finger's box, a column to a line: every operation below runs down the columns.
+    inside = np.ascontiguousarray(mask[top:bottom, left:right].T)
+    lines, length = inside.shape
+    filled = _continued_along_lines(np.ascontiguousarray(depth[top:bottom, left:right].T, dtype=np.float32), inside)
+    rows = np.arange(top, bottom, dtype=float)
+    coordinate = _section_coordinate(rows[None, :], filled, pitch_rad, height, pixel_pitch_mm)
+    # Along a column the planes' coordinate rises with the row (it falls back only beyond
+    # the silhouette, where the skin turns away by more than 90 degrees less the pitch).
+    coordinate = np.maximum.accumulate(coordinate, axis=1)
+    on = coordinate[inside]
+    first_row, last_row = int(np.floor(on.min())), int(np.ceil(on.max()))
+    wanted = np.arange(first_row, last_row + 1, dtype=float)
+    through = interp_rows(np.broadcast_to(wanted, (lines, wanted.size)), coordinate, np.broadcast_to(rows, coordinate.shape))
+    reached = np.isfinite(through)
+    # Beyond the box a plane is continued as it would be at the box's edge.
+    through = np.where(reached, through, np.where(wanted[None, :] < coordinate[:, :1], rows[0], rows[-1]))
+    offsets = (np.arange(lines) * length)[:, None]
+    below = np.clip(np.floor(through).astype(np.int64) - top, 0, max(length - 2, 0))
+    fraction = np.clip(through - top - below, 0.0, 1.0).astype(np.float32)
+    at = below + offsets
+    lower = np.take(filled, at)
+    z = lower + fraction * (np.take(filled, np.minimum(at + 1, filled.size - 1)) - lower)
+    nearest = np.minimum(below + (fraction >= 0.5), length - 1) + offsets
+    on_finger = reached & np.take(inside, nearest)
+    y = ((height - 1) / 2.0 - through) * pixel_pitch_mm
+    zeta = (np.cos(pitch_rad) * z - np.sin(pitch_rad) * y).astype(np.float32)
+    return Sections(
+        depth=np.where(on_finger, zeta, np.float32(np.nan)).T.copy(),
+        mask=on_finger.T.copy(),
+        image_rows=through.astype(np.float32).T.copy(),
+        first_row=first_row,
+        left=left,
+        pitch_rad=float(pitch_rad),
+        image_shape=mask.shape,
+        pixel_pitch_mm=pixel_pitch_mm,
+    )
+
+
+def shaft_lines(valid: np.ndarray, *, line_mm: float, pixel_pitch_mm: float) -> np.ndarray:
+    """``(h,)`` bool: which lines (rows of ``valid`` (h, w), ``line_mm`` apart, tip at the
+    top) cross the finger's shaft, at least ``SHAFT_BELOW_TIP_HALF_WIDTHS`` half-widths
+    below its tip; none if that leaves under ``MIN_SHAFT_MM``."""
+    on = np.flatnonzero(valid.any(axis=1))
+    shaft = np.zeros(valid.shape[0], bool)
+    if on.size == 0:
+        return shaft
+    widths = valid[on].sum(axis=1) * pixel_pitch_mm
+    half_width = 0.5 * float(np.median(widths[on.size // 2 :]))
+    start = on[0] + int(np.ceil(SHAFT_BELOW_TIP_HALF_WIDTHS * half_width / line_mm))
+    shaft[start : on[-1] + 1] = True
+    shaft &= valid.any(axis=1)
+    if shaft.sum() * line_mm < MIN_SHAFT_MM:
+        shaft[:] = False
+    return shaft
+
+
+def pitch_of_shaft(top_mm: np.ndarray, y_mm: np.ndarray, shaft: np.ndarray) -> float:
+    """The pitch (radians, + tip towards the camera) from the height of each line's
+    highest point ``top_mm`` (h,) at camera ``y_mm`` (h,) over the ``shaft`` (h,) bool
+    lines: along a cylinder, that line runs parallel to its axis. 0 without a shaft."""
+    if shaft.sum() < 2:
+        return 0.0
+    slope = np.polyfit(y_mm[shaft], top_mm[shaft], 1)[0]
+    return float(np.arctan(slope))
+
+
+def roll_of_sections(heights: np.ndarray, valid: np.ndarray, across_mm: np.ndarray, shaft: np.ndarray) -> float:
+    """The roll (radians, + pad turned towards +x) from the shape of the shaft's sections.
+
+    Each shaft section ``(across_mm[j], heights[k, j])`` on ``valid`` (h, w) is fitted
+    with a conic (algebraic least squares): the section is symmetric about the pad's
+    direction, so the conic's axes, level on a finger lying flat, are turned by the roll
+    (read from the one nearer the image's x, within 45 degrees).
+    The median over the sections; 0 where they are too round to tell
+    (``MIN_SECTION_ELONGATION``) or there is no shaft.
+    """
+    rolls = []
+    lines = np.flatnonzero(shaft)
+    # A few dozen sections of about a hundred points each tell the roll to a few
+    # hundredths of a degree on a true surface.
+    for k in lines[:: max(1, lines.size // ROLL_SECTIONS)]:
+        on = np.flatnonzero(valid[k])
+        if on.size < 8:
+            continue
+        on = on[:: max(1, on.size // ROLL_SECTION_POINTS)]
+        x, z = across_mm[on], heights[k, on]
+        scale = max(float(np.ptp(x)) / 2.0, 1e-9)
+        x, z = (x - x.mean()) / scale, (z - z.mean()) / scale
+        design = np.stack([x * x, x * z, z * z, x, z, np.ones_like(x)], axis=1)
+        conic = np.linalg.svd(design, full_matrices=False)[2][-1]
+        form = np.array([[conic[0], conic[1] / 2], [conic[1] / 2, conic[2]]])
+        if np.trace(form) < 0:
+            form = -form
+        eigenvalues, eigenvectors = np.linalg.eigh(form)
+        if eigenvalues[0] <= 0 or np.sqrt(eigenvalues[1] / eigenvalues[0]) < MIN_SECTION_ELONGATION:
+            continue
+        # The finger's across direction is the principal axis nearer the image's x: the
+        # longer one on a finger wider than it is high. (1, 0) turned by the roll about
+        # the finger's axis is (cos, -sin).
+        across = eigenvectors[:, int(np.argmax(np.abs(eigenvectors[0])))]
+        rolls.append(np.arctan(-across[1] / across[0]))
+    return float(np.median(rolls)) if len(rolls) >= 3 else 0.0

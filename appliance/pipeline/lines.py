@@ -1,0 +1,23 @@
+"""Interpolation along every line of an array at once (the rows of a 2-D array): the
+unrolling's sections and arc lengths are many short lines, and one ``np.interp`` call over
+all of them is far faster than one a line."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def interp_rows(queries: np.ndarray, x: np.ndarray, y: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    """``np.interp(queries[k], x[k, valid[k]], y[k, valid[k]])`` for every row ``k`` at once
+    (each row's ``x`` rising on its valid entries, every row with one), NaN outside a row's
+    range: the rows are laid end to end, each shifted past the last, so one call does them
+    all."""
+    if valid is None:  # every entry: no masking to pay for
+        low, high = x.min(axis=1), x.max(axis=1)
+    else:
+        low, high = np.where(valid, x, np.inf).min(axis=1), np.where(valid, x, -np.inf).max(axis=1)
+    shift = np.arange(x.shape[0]) * (float(np.max(high - low)) + 1.0) - low
+    shifted = x + shift[:, None]
+    values = np.interp(queries + shift[:, None], shifted.ravel() if valid is None else shifted[valid],
+                       np.ravel(y) if valid is None else y[valid])
+    return np.where((queries < low[:, None]) | (queries > high[:, None]), np.nan, values)
