@@ -189,15 +189,9 @@ def on_mask_columns(stack: np.ndarray, mask: np.ndarray) -> np.ndarray:
     ``stack[:, mask]`` comes out Fortran-ordered (each pixel's K values together), and a
     reduction over K on that layout (``max(axis=0)``, the rules' commonest step) is a
     thousand times slower than on rows; ``np.compress`` gathers row by row, and faster.
+    (Memory-bound: two threads gathered no faster.)
     """
-    flat_mask = mask.ravel()
-    out = np.empty((len(stack), np.count_nonzero(flat_mask)), dtype=stack.dtype)
-
-    def one_row(k: int) -> None:
-        np.compress(flat_mask, stack[k].ravel(), out=out[k])
-
-    parallel.map_pieces(one_row, range(len(stack)))  # rows on the pipeline's threads
-    return out
+    return np.compress(mask.ravel(), stack.reshape(len(stack), -1), axis=1)
 
 
 def lights_at(samples: Samples, lights: LightSet, heights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
