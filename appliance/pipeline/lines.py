@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from appliance.pipeline import parallel
+
 
 def interp_rows(queries: np.ndarray, x: np.ndarray, y: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
     """``np.interp(queries[k], x[k, valid[k]], y[k, valid[k]])`` for every row ``k`` at once
@@ -18,6 +20,13 @@ def interp_rows(queries: np.ndarray, x: np.ndarray, y: np.ndarray, valid: np.nda
         low, high = np.where(valid, x, np.inf).min(axis=1), np.where(valid, x, -np.inf).max(axis=1)
     shift = np.arange(x.shape[0]) * (float(np.max(high - low)) + 1.0) - low
     shifted = x + shift[:, None]
-    values = np.interp(queries + shift[:, None], shifted.ravel() if valid is None else shifted[valid],
-                       np.ravel(y) if valid is None else y[valid])
+    points, values_at = shifted.ravel() if valid is None else shifted[valid], np.ravel(y) if valid is None else y[valid]
+    at = queries + shift[:, None]
+    values = np.empty(at.shape, dtype=np.result_type(values_at, np.float64))
+
+    def rows(part: slice) -> None:
+        # Every query is looked up on its own: bands of rows on the pipeline's threads.
+        values[part] = np.interp(at[part], points, values_at)
+
+    parallel.map_pieces(rows, parallel.spans(len(at), least=64))
     return np.where((queries < low[:, None]) | (queries > high[:, None]), np.nan, values)
