@@ -92,26 +92,29 @@ def with_png_dpi(png: bytes, dpi: float) -> bytes:
     return png[:ihdr_end] + chunk + png[ihdr_end:]
 
 
-def depth_png(depth: np.ndarray) -> tuple[bytes, float, float]:
-    """16-bit PNG of depth with ``depth = offset + value * scale``, 0 off the mask.
+def depth_image(depth: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """``depth.png``'s uint16 values with ``depth = offset + value * scale``, 0 off the mask.
 
-    Returns the PNG and ``(offset, scale)`` in the depth's unit.
+    Returns the image and ``(offset, scale)`` in the depth's unit.
     """
     finite = np.isfinite(depth)
     if not finite.any():
-        return png_bytes(np.zeros(depth.shape, np.uint16)), 0.0, 1.0
+        return np.zeros(depth.shape, np.uint16), 0.0, 1.0
     low, high = float(depth[finite].min()), float(depth[finite].max())
     scale = max(high - low, 1e-9) / 65534.0
     offset = low - scale  # value 0 is reserved for "off the mask"
     values = np.zeros(depth.shape, dtype=np.uint16)
     values[finite] = np.clip(np.rint((depth[finite] - offset) / scale), 1, 65535).astype(np.uint16)
-    return png_bytes(values), offset, scale
+    return values, offset, scale
 
 
 def normals_preview(normals: np.ndarray) -> np.ndarray:
     """8-bit RGB preview ``(H, W, 3)`` as ``(n + 1) / 2``, black off the mask (BGR for OpenCV)."""
-    rgb = np.nan_to_num((normals + 1.0) / 2.0 * 255.0, nan=0.0)
-    return np.clip(rgb, 0, 255).astype(np.uint8)[..., ::-1]
+    rgb = normals[..., ::-1] + 1.0  # one float image, worked on in place
+    rgb /= 2.0
+    rgb *= 255.0
+    np.nan_to_num(rgb, copy=False, nan=0.0)
+    return np.clip(rgb, 0, 255, out=rgb).astype(np.uint8)
 
 
 def confidence_preview(confidence: np.ndarray) -> np.ndarray:

@@ -31,8 +31,10 @@ def _write(path: Path, data: bytes) -> None:
         handle.write(data)
 
 
-# Threads encoding the PNGs while the calling thread writes the arrays: OpenCV and numpy let
-# go of the GIL while they deflate and convert, so a 2-core board writes in less time.
+# Threads deflating the PNGs while the calling thread makes the next image and writes the
+# arrays: OpenCV lets go of the GIL while it encodes, so a 2-core board writes in less time.
+# The images themselves are made on the calling thread: numpy's temporaries made on other
+# threads come from allocator arenas of their own, which raised the process's peak by 40 MB.
 WRITE_THREADS = 2
 
 
@@ -42,35 +44,26 @@ def write_result_files(folder: Path, result: Reconstruction) -> tuple[float, flo
     Returns ``depth.png``'s ``(offset, scale)`` in the depth's unit, for ``write_summary``.
     Every file is written (or the first error raised) once this returns.
     """
-    def png(name: str, image: Callable[[], np.ndarray], **options) -> None:
-        _write(folder / name, formats.png_bytes(image(), **options))
-
-    def depth() -> tuple[float, float]:
-        depth_png, offset, scale = formats.depth_png(result.depth)
-        _write(folder / "depth.png", depth_png)
-        return offset, scale
-
     from concurrent.futures import ThreadPoolExecutor  # only writers of whole results folders need it
 
     with ThreadPoolExecutor(max_workers=WRITE_THREADS) as pool:
+        def png(name: str, image: np.ndarray, **options):
+            return pool.submit(lambda: _write(folder / name, formats.png_bytes(image, **options)))
+
+        depth, offset, scale = formats.depth_image(result.depth)
         # The longest first, so that neither thread is left with a long one at the end.
-        encoded = [pool.submit(png, "normals.png", lambda: formats.normals_preview(result.normals))]
-        depth_scale = pool.submit(depth)
-        encoded += [
-            depth_scale,
-            pool.submit(png, "albedo.png", lambda: formats.grey_preview(result.albedo)),
-            pool.submit(png, "ridges.png", lambda: result.ridges),
-            pool.submit(png, "confidence.png", lambda: formats.confidence_preview(result.confidence)),
-            pool.submit(png, "mask.png", lambda: result.mask.astype(np.uint8) * 255),
-        ]
+        encoded = [png("normals.png", formats.normals_preview(result.normals)), png("depth.png", depth),
+                   png("albedo.png", formats.grey_preview(result.albedo)), png("ridges.png", result.ridges),
+                   png("confidence.png", formats.confidence_preview(result.confidence)),
+                   png("mask.png", result.mask.astype(np.uint8) * 255)]
         if result.fingerprint is not None:
-            encoded.append(pool.submit(png, "fingerprint.png", lambda: result.fingerprint, dpi=25.4 / PPI_500_MM))
+            encoded.append(png("fingerprint.png", result.fingerprint, dpi=25.4 / PPI_500_MM))
         for name in ("normals", "depth", "albedo", "confidence"):
             np.save(folder / f"{name}.npy", getattr(result, name))
         # Leaving the pool waits for every encoder, after an error here too (then that error is raised).
     for job in encoded:
         job.result()  # the first encoder's error, if one failed
-    return depth_scale.result()
+    return offset, scale
 
 
 def write_summary(
