@@ -23,7 +23,8 @@ ridge-spacing error of every usable block against the same block of the truth. N
 
 ``--nfiq2-detail`` adds what lies behind NFIQ 2's drops: every print and truth print scored
 again after changes no eye would see (moved by half a pixel, turned by 1° either way),
-the noise floor of any one score, and NFIQ 2's native quality measures (the random
+the noise floor of any one score; the same for print and truth cut to one outline (the
+skin both show), which leaves the ridges' part of a drop; and NFIQ 2's native quality measures (the random
 forest's inputs) that differ most between print and truth, per finger past the target
 and on average over all prints.
 """
@@ -44,7 +45,7 @@ from appliance.interchange import nbis_engine
 from appliance.pipeline.evaluate import on_truth_grid, register_print, spacing_errors, truth_coverage
 from appliance.pipeline.quality import print_quality
 from appliance.pipeline.reconstruct import reconstruct
-from appliance.pipeline.ridges import PPI_500_MM
+from appliance.pipeline.ridges import PPI_500_MM, edge_fade
 from appliance.pipeline.unroll import rolled_print
 from appliance.reconstruction.inputs import rig_lights
 from bench.reconstruct import SIZES
@@ -168,6 +169,21 @@ def nfiq2_under_changes(image: np.ndarray) -> list[int]:
     return [value for value in scores if value is not None]
 
 
+def on_common_outline(image: np.ndarray, truth) -> tuple[np.ndarray, np.ndarray]:
+    """The print (laid on its truth print's grid) and the truth print, both cut to the skin
+    that each shows unfaded (at least ``EDGE_FADE_MM`` inside its own edge) and faded alike
+    over their common outline's last millimetre: one outline, each one's own ridges."""
+    offset = register_print(image, image < 255, truth.image, truth.mask)
+    placed = on_truth_grid(image, image < 255, truth.image.shape, offset)
+    core = (edge_fade(truth.mask, pitch_mm=PPI_500_MM) >= 1.0) & (edge_fade(np.isfinite(placed), pitch_mm=PPI_500_MM) >= 1.0)
+    fade = edge_fade(core, pitch_mm=PPI_500_MM)
+
+    def refaded(grey: np.ndarray) -> np.ndarray:
+        return np.where(core, np.clip(255.0 - fade * (255.0 - grey), 0, 255), 255).astype(np.uint8)
+
+    return refaded(np.nan_to_num(placed, nan=255.0)), refaded(truth.image.astype(np.float64))
+
+
 def score(finger_id: int, size: str, image: np.ndarray | None, figures: dict, truths: dict, truth_minutiae: dict,
           *, detail: bool = False) -> dict:
     truth = truths[finger_id]
@@ -195,6 +211,7 @@ def score(finger_id: int, size: str, image: np.ndarray | None, figures: dict, tr
     print_nfiq2 = nbis_engine.nfiq2(image)
     if detail:
         row["nfiq2_changed"] = nfiq2_under_changes(image)
+        row["outline_nfiq2_changed"], row["outline_truth_nfiq2_changed"] = map(nfiq2_under_changes, on_common_outline(image, truth))
     row.update(
         minutiae=nbis_engine.minutiae_count(probe),
         genuine=nbis_engine.bozorth3(probe, reference),
@@ -255,21 +272,26 @@ def print_nfiq2_detail(rows: list[dict], sizes: list[str], *, top: int = 5) -> N
     if not made:
         return
     print("\nNFIQ 2 under imperceptible changes (half a pixel moved, 1° turned either way)")
-    print(f"{'finger':>6}{'MP':>5}{'print':>7}{'range':>9}{'truth':>7}{'range':>9}{'drop':>6}{'drop of medians':>17}")
+    print("(medians over the four versions; 'one outline': print and truth cut to the skin both show, faded alike)")
+    print(f"{'finger':>6}{'MP':>5}{'print':>7}{'range':>9}{'truth':>7}{'range':>9}{'drop':>6}{'drop of medians':>17}"
+          f"{'one outline: print':>20}{'truth':>7}{'drop':>6}")
     for r in made:
         own, truth = r["nfiq2_changed"], r["truth_nfiq2_changed"]
         print(f"{r['finger']:>6}{r['size']:>5}{r['nfiq2']:>7}{min(own):>5}-{max(own):<3}{r['truth_nfiq2']:>7}"
               f"{min(truth):>5}-{max(truth):<3}{r['truth_nfiq2'] - r['nfiq2']:>6}"
-              f"{statistics.median(truth) - statistics.median(own):>17.1f}")
+              f"{_median_drop(r, ''):>17.1f}{statistics.median(r['outline_nfiq2_changed']):>20.1f}"
+              f"{statistics.median(r['outline_truth_nfiq2_changed']):>7.1f}{_median_drop(r, 'outline_'):>6.1f}")
     truth_ranges = {r["finger"]: max(r["truth_nfiq2_changed"]) - min(r["truth_nfiq2_changed"]) for r in made}
     print(f"truth prints' own range: median {statistics.median(truth_ranges.values()):.0f}, "
           f"widest {max(truth_ranges.values())}")
     for size in sizes:
         of_size = [r for r in made if r["size"] == size]
         if of_size:
-            drops = [statistics.median(r["truth_nfiq2_changed"]) - statistics.median(r["nfiq2_changed"]) for r in of_size]
-            print(f"{size} MP: worst drop {max(r['truth_nfiq2'] - r['nfiq2'] for r in of_size)}, "
-                  f"worst drop of medians {max(drops):.1f}, median drop of medians {statistics.median(drops):.1f}")
+            drops = [_median_drop(r, "") for r in of_size]
+            outline = [_median_drop(r, "outline_") for r in of_size]
+            print(f"{size} MP: worst drop {max(r['truth_nfiq2'] - r['nfiq2'] for r in of_size)}; of medians: worst "
+                  f"{max(drops):.1f}, median {statistics.median(drops):.1f}; on one outline: worst {max(outline):.1f}, "
+                  f"median {statistics.median(outline):.1f}")
     names = list(made[0]["truth_nfiq2_features"])
     measured = list({r["finger"]: r["truth_nfiq2_features"] for r in made}.values()) + [r["nfiq2_features"] for r in made]
     spread = {n: float(np.std([m[n] for m in measured])) for n in names}
@@ -289,6 +311,11 @@ def print_nfiq2_detail(rows: list[dict], sizes: list[str], *, top: int = 5) -> N
     mean_apart = {n: statistics.mean(apart(r, n) for r in made) for n in names}
     chosen = sorted(names, key=lambda n: -abs(mean_apart[n]))[:top]
     print("every print, on average: " + ", ".join(f"{n} {mean_apart[n]:+.1f}" for n in chosen))
+
+
+def _median_drop(row: dict, prefix: str) -> float:
+    """Median NFIQ 2 of the truth print less the print's, over ``imperceptible_changes``."""
+    return statistics.median(row[f"{prefix}truth_nfiq2_changed"]) - statistics.median(row[f"{prefix}nfiq2_changed"])
 
 
 def _median(rows: list[dict], key: str) -> float:

@@ -15,7 +15,7 @@ from appliance.pipeline.lights import LightSet
 from appliance.pipeline.mask import segment_finger
 from appliance.pipeline.quality import block_figures
 from appliance.pipeline.reconstruct import reconstruct
-from appliance.pipeline.ridges import PPI_500_MM
+from appliance.pipeline.ridges import EDGE_FADE_MM, PPI_500_MM, edge_fade
 from appliance.reconstruction.inputs import rig_lights
 from appliance.storage.formats import png_bytes
 from tests.conftest import SMALL_RIG, deep_merge, render_stack
@@ -117,6 +117,18 @@ def test_print_is_dark_ridges_at_500_ppi(default_capture):
     assert unit == 1 and round(per_metre_x * 0.0254) == 500 == round(per_metre_y * 0.0254)
     assert struct.unpack(">I", data[chunk + 13 : chunk + 17])[0] == zlib.crc32(data[chunk : chunk + 13])
     assert cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED).shape == image.shape
+
+
+def test_the_print_edge_fades_in_over_its_last_millimetre():
+    usable = np.zeros((100, 100), bool)
+    usable[10:90, 10:90] = True
+    fade = edge_fade(usable, pitch_mm=PPI_500_MM)
+    inward = fade[50, 10:50]  # from the left edge to the middle
+    assert fade[~usable].max() == 0.0 and 0.0 < inward[0] < 0.05
+    assert np.all(np.diff(inward) >= 0)
+    depth_mm = (np.arange(inward.size) + 1) * PPI_500_MM  # a pixel's distance to the nearest pixel off usable
+    assert np.all(inward[depth_mm >= EDGE_FADE_MM] == 1.0) and np.all(inward[depth_mm < EDGE_FADE_MM - 0.1] < 1.0)
+    assert abs(inward[np.argmin(np.abs(depth_mm - EDGE_FADE_MM / 2))] - 0.5) < 0.1
 
 
 def test_ridges_are_dark_where_the_skin_is_high(default_capture):

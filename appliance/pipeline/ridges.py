@@ -185,7 +185,13 @@ def contact_print(relief: np.ndarray, usable: np.ndarray, *, pitch_mm: float) ->
     white over the last ``EDGE_FADE_MM`` of ``usable``; 255 off ``usable``."""
     local_rms = np.sqrt(masked_blur(relief.astype(np.float32) ** 2, usable, CONTRAST_WINDOW_MM / pitch_mm))
     normalised = np.tanh(CONTRAST_GAIN * relief / np.maximum(local_rms, 1e-12))
-    inside_mm = cv2.distanceTransform(np.pad(usable, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1] * pitch_mm
-    fade = np.clip(inside_mm / EDGE_FADE_MM, 0.0, 1.0)
-    fade = fade * fade * (3.0 - 2.0 * fade)  # smooth at both ends of the fade
+    fade = edge_fade(usable, pitch_mm=pitch_mm)
     return np.where(usable, np.clip(255.0 - fade * (127.0 + 100.0 * normalised), 0, 255), 255).astype(np.uint8)
+
+
+def edge_fade(usable: np.ndarray, *, pitch_mm: float, fade_mm: float = EDGE_FADE_MM) -> np.ndarray:
+    """``(h, w)`` float32 weight of the ridges: 0 at the edge of ``usable`` (and off it) rising
+    to 1 at ``fade_mm`` inside, smooth at both ends, as a rolled contact print's edge fades."""
+    inside_mm = cv2.distanceTransform(np.pad(usable, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1] * pitch_mm
+    fade = np.clip(inside_mm / fade_mm, 0.0, 1.0)
+    return fade * fade * (3.0 - 2.0 * fade)
