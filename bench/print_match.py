@@ -24,9 +24,9 @@ ridge-spacing error of every usable block against the same block of the truth. N
 ``--nfiq2-detail`` adds what lies behind NFIQ 2's drops: every print and truth print scored
 again after changes no eye would see (moved by half a pixel, turned by 1° either way),
 the noise floor of any one score; the same for print and truth cut to one outline (the
-skin both show), which leaves the ridges' part of a drop; and NFIQ 2's native quality measures (the random
-forest's inputs) that differ most between print and truth, per finger past the target
-and on average over all prints.
+skin both show), which leaves the ridges' part of a drop and of the minutiae count; and
+NFIQ 2's native quality measures (the random forest's inputs) that differ most between
+print and truth, per finger past the target and on average over all prints.
 """
 
 from __future__ import annotations
@@ -211,7 +211,10 @@ def score(finger_id: int, size: str, image: np.ndarray | None, figures: dict, tr
     print_nfiq2 = nbis_engine.nfiq2(image)
     if detail:
         row["nfiq2_changed"] = nfiq2_under_changes(image)
-        row["outline_nfiq2_changed"], row["outline_truth_nfiq2_changed"] = map(nfiq2_under_changes, on_common_outline(image, truth))
+        outlined = on_common_outline(image, truth)
+        row["outline_nfiq2_changed"], row["outline_truth_nfiq2_changed"] = map(nfiq2_under_changes, outlined)
+        row["outline_minutiae"], row["outline_truth_minutiae"] = (nbis_engine.minutiae_count(nbis_engine.minutiae(version))
+                                                                  for version in outlined)
     row.update(
         minutiae=nbis_engine.minutiae_count(probe),
         genuine=nbis_engine.bozorth3(probe, reference),
@@ -274,13 +277,14 @@ def print_nfiq2_detail(rows: list[dict], sizes: list[str], *, top: int = 5) -> N
     print("\nNFIQ 2 under imperceptible changes (half a pixel moved, 1° turned either way)")
     print("(medians over the four versions; 'one outline': print and truth cut to the skin both show, faded alike)")
     print(f"{'finger':>6}{'MP':>5}{'print':>7}{'range':>9}{'truth':>7}{'range':>9}{'drop':>6}{'drop of medians':>17}"
-          f"{'one outline: print':>20}{'truth':>7}{'drop':>6}")
+          f"{'one outline: print':>20}{'truth':>7}{'drop':>6}{'minutiae':>10}{'truth':>7}")
     for r in made:
         own, truth = r["nfiq2_changed"], r["truth_nfiq2_changed"]
         print(f"{r['finger']:>6}{r['size']:>5}{r['nfiq2']:>7}{min(own):>5}-{max(own):<3}{r['truth_nfiq2']:>7}"
               f"{min(truth):>5}-{max(truth):<3}{r['truth_nfiq2'] - r['nfiq2']:>6}"
               f"{_median_drop(r, ''):>17.1f}{statistics.median(r['outline_nfiq2_changed']):>20.1f}"
-              f"{statistics.median(r['outline_truth_nfiq2_changed']):>7.1f}{_median_drop(r, 'outline_'):>6.1f}")
+              f"{statistics.median(r['outline_truth_nfiq2_changed']):>7.1f}{_median_drop(r, 'outline_'):>6.1f}"
+              f"{r['outline_minutiae']:>10}{r['outline_truth_minutiae']:>7}")
     truth_ranges = {r["finger"]: max(r["truth_nfiq2_changed"]) - min(r["truth_nfiq2_changed"]) for r in made}
     print(f"truth prints' own range: median {statistics.median(truth_ranges.values()):.0f}, "
           f"widest {max(truth_ranges.values())}")
@@ -291,7 +295,8 @@ def print_nfiq2_detail(rows: list[dict], sizes: list[str], *, top: int = 5) -> N
             outline = [_median_drop(r, "outline_") for r in of_size]
             print(f"{size} MP: worst drop {max(r['truth_nfiq2'] - r['nfiq2'] for r in of_size)}; of medians: worst "
                   f"{max(drops):.1f}, median {statistics.median(drops):.1f}; on one outline: worst {max(outline):.1f}, "
-                  f"median {statistics.median(outline):.1f}")
+                  f"median {statistics.median(outline):.1f}; minutiae on one outline: print "
+                  f"{_median(of_size, 'outline_minutiae'):.0f}, truth {_median(of_size, 'outline_truth_minutiae'):.0f}")
     names = list(made[0]["truth_nfiq2_features"])
     measured = list({r["finger"]: r["truth_nfiq2_features"] for r in made}.values()) + [r["nfiq2_features"] for r in made]
     spread = {n: float(np.std([m[n] for m in measured])) for n in names}
