@@ -70,7 +70,7 @@ def test_the_pose_is_found_from_the_surface_alone(roll_deg, pitch_deg):
     _, surface = _posed_finger(roll_deg, pitch_deg)
     depth = np.where(surface.mask, surface.height_mm, np.nan)
     factor = max(1, int(round(SKIN_BAND_MM / POSED_PITCH)))
-    pitch = finger_pitch(depth, surface.mask, factor=factor, pixel_pitch_mm=POSED_PITCH)
+    pitch = finger_pitch(depth, surface.mask, pixel_pitch_mm=POSED_PITCH)
     assert abs(np.degrees(pitch) - pitch_deg) < 0.2
     cut = sections(depth, surface.mask, pitch_rad=pitch, pixel_pitch_mm=POSED_PITCH)
     bands = skin_bands(cut.depth, cut.mask, factor=factor)

@@ -131,24 +131,26 @@ def sections(depth: np.ndarray, mask: np.ndarray, *, pitch_rad: float, pixel_pit
     on = coordinate[inside]
     first_row, last_row = int(np.floor(on.min())), int(np.ceil(on.max()))
     wanted = np.arange(first_row, last_row + 1, dtype=float)
-    through = interp_rows(np.broadcast_to(wanted, (lines, wanted.size)), coordinate, np.broadcast_to(rows, coordinate.shape))
-    reached = np.isfinite(through)
-    # Beyond the box a plane is continued as it would be at the box's edge.
-    through = np.where(reached, through, np.where(wanted[None, :] < coordinate[:, :1], rows[0], rows[-1]))
-    offsets = (np.arange(lines) * length)[:, None]
-    below = np.clip(np.floor(through).astype(np.int64) - top, 0, max(length - 2, 0))
-    fraction = np.clip(through - top - below, 0.0, 1.0).astype(np.float32)
-    at = below + offsets
+    through = interp_rows(np.broadcast_to(wanted, (lines, wanted.size)), coordinate,
+                          np.broadcast_to(rows, coordinate.shape)).astype(np.float32)
+    # Planes beyond a column's box (NaN) are off the finger; they are continued as at its edge.
+    on_finger = np.isfinite(through)
+    through = np.where(on_finger, through - np.float32(top),
+                       np.where(wanted[None, :] < coordinate[:, :1], np.float32(0.0), np.float32(length - 1)))
+    below = np.minimum(through.astype(np.int32), max(length - 2, 0))
+    fraction = through - below
+    at = below + (np.arange(lines, dtype=np.int32) * length)[:, None]
     lower = np.take(filled, at)
-    z = lower + fraction * (np.take(filled, np.minimum(at + 1, filled.size - 1)) - lower)
-    nearest = np.minimum(below + (fraction >= 0.5), length - 1) + offsets
-    on_finger = reached & np.take(inside, nearest)
-    y = ((height - 1) / 2.0 - through) * pixel_pitch_mm
-    zeta = (np.cos(pitch_rad) * z - np.sin(pitch_rad) * y).astype(np.float32)
+    z = lower + fraction * (np.take(filled, at + 1) - lower)
+    on_finger &= np.take(inside, at + (fraction >= 0.5))
+    # zeta = cos * z - sin * y, y = ((height - 1) / 2 - row) * pitch
+    zeta = np.float32(np.cos(pitch_rad)) * z + np.float32(np.sin(pitch_rad) * pixel_pitch_mm) * (
+        through + np.float32(top - (height - 1) / 2.0))
+    through += np.float32(top)
     return Sections(
         depth=np.where(on_finger, zeta, np.float32(np.nan)).T.copy(),
         mask=on_finger.T.copy(),
-        image_rows=through.astype(np.float32).T.copy(),
+        image_rows=through.T.copy(),
         first_row=first_row,
         left=left,
         pitch_rad=float(pitch_rad),

@@ -452,7 +452,7 @@ def print_geometry(
     mask : (H, W) bool, not empty
     """
     factor = max(1, int(round(SKIN_BAND_MM / pixel_pitch_mm)))
-    cut = sections(depth, mask, pitch_rad=finger_pitch(depth, mask, factor=factor, pixel_pitch_mm=pixel_pitch_mm),
+    cut = sections(depth, mask, pitch_rad=finger_pitch(depth, mask, pixel_pitch_mm=pixel_pitch_mm),
                    pixel_pitch_mm=pixel_pitch_mm)
     bands = skin_bands(cut.depth, cut.mask, factor=factor)
     u, v = skin_coordinates(bands, cut.depth, cut.mask, pixel_pitch_mm=pixel_pitch_mm)
@@ -495,8 +495,9 @@ def print_geometry(
     rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     image_box = np.s_[int(rows_on[0]) : int(rows_on[-1]) + 1, int(cols_on[0]) : int(cols_on[-1]) + 1]
     inside = mask[image_box]
-    at_rows = np.nan_to_num(cut.rows_of_image(np.where(inside, depth[image_box], np.nan), top=image_box[0].start)
-                            - np.float32(bands.top))
+    # Off the finger the section does not matter (the mask decides): any finite row does.
+    at_rows = np.nan_to_num(cut.rows_of_image(depth[image_box], top=image_box[0].start) - np.float32(bands.top),
+                            copy=False)
     at_cols = np.broadcast_to(np.arange(image_box[1].start, image_box[1].stop, dtype=np.float32)
                               - np.float32(cut.left + bands.left), inside.shape)
     image_cols, image_rows = (
@@ -516,9 +517,12 @@ def print_geometry(
     )
 
 
-def finger_pitch(depth: np.ndarray, mask: np.ndarray, *, factor: int, pixel_pitch_mm: float) -> float:
+def finger_pitch(depth: np.ndarray, mask: np.ndarray, *, pixel_pitch_mm: float) -> float:
     """The finger's pitch (radians, + tip towards the camera) from the top line of its
-    shaft in the smooth shape of ``depth`` (H, W) on ``mask``, in bands of ``factor`` rows."""
+    shaft in the smooth shape of ``depth`` (H, W) on ``mask``: a line straight over
+    millimetres, so bands as high as the shape's smoothing serve (a sixteenth of the
+    pixels of the unrolling's bands at 1.3 MP)."""
+    factor = max(1, int(round(SHAPE_SMOOTHING_MM / pixel_pitch_mm)))
     bands = skin_bands(depth, mask, factor=factor)
     shape = smooth_shape(bands, pixel_pitch_mm=pixel_pitch_mm)
     top = np.where(bands.valid, shape, -np.inf).max(axis=1)
