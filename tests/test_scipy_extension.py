@@ -90,3 +90,10 @@ def test_scipy_fft_imported_after_the_pipeline_shares_its_module():
     done = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, env=subprocess_env(),
                           timeout=60)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
+
+
+def test_a_module_not_where_the_layout_expects_it_is_imported_the_ordinary_way():
+    # ``email.utils`` is no compiled file: as after an upgrade that moved one, the package's own import serves.
+    from appliance.pipeline.scipy_extension import extension
+
+    assert extension("email", "utils") is sys.modules["email.utils"]

@@ -14,6 +14,7 @@ bit for bit those of the public functions (``tests/test_scipy_extension.py`` com
 from __future__ import annotations
 
 import functools
+import importlib
 import importlib.machinery
 import importlib.util
 import sys
@@ -25,8 +26,9 @@ from types import ModuleType
 def extension(package: str, name: str) -> ModuleType:
     """The compiled module ``package.name`` of an installed package, without importing ``package``.
 
-    Where the package is imported already, its own module is returned. ``ImportError``
-    when the module is not found (another layout of the package).
+    Where the package is imported already, its own module is returned. Where the compiled
+    file is not where this scipy keeps it (another layout, after an upgrade), the module is
+    imported the ordinary way, package and all: slower to start, the same results.
     """
     qualified = f"{package}.{name}"
     if qualified in sys.modules:
@@ -44,4 +46,4 @@ def extension(package: str, name: str) -> ModuleType:
                 module = importlib.util.module_from_spec(spec)
                 loader.exec_module(module)
                 return module
-    raise ImportError(f"no compiled module {qualified} in {top.submodule_search_locations}", name=qualified)
+    return importlib.import_module(qualified)
