@@ -77,3 +77,26 @@ def test_the_status_reports_the_controllers_identity_and_link_once(serial_config
         controller = service.status()["controller"]
     assert controller["serial_number"] == "EMU-0001" and controller["link"] == "up"
     assert "info" not in controller  # identity is merged in, not repeated inside
+
+
+class FlickeringAbsentCamera(AbsentCamera):
+    """An unplugged camera whose open fails in words that change from retry to retry, as the
+    OS words a vanished device node."""
+
+    def __init__(self) -> None:
+        self.opens = 0
+
+    def open(self) -> None:
+        self.opens += 1
+        words = ("No such file or directory", "Resource temporarily unavailable")[self.opens % 2]
+        raise CameraUnavailable(f"/dev/video0: {words}")
+
+
+def test_one_fault_in_changing_words_is_logged_once(serial_config, caplog):
+    service = build_service(serial_config, camera=FlickeringAbsentCamera())
+    with caplog.at_level("DEBUG", logger="appliance"):
+        for _ in range(4):
+            assert not service._open_hardware()
+    errors = [r for r in caplog.records if r.getMessage().startswith("rig fault") and r.levelname == "ERROR"]
+    assert len(errors) == 1
+    assert service.fault["detail"] == "/dev/video0: No such file or directory"  # the status has the latest words

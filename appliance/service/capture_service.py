@@ -113,6 +113,7 @@ class CaptureService:
         self.events = EventBus()
         self.preview = PreviewLoop(config, self.events)
         self.fault: dict[str, Any] | None = None
+        self._retrying_after: str | None = None  # the kind of fault the open retries last logged
         self._rig_state = "starting"
         self.current: Job | None = None
         self.last_capture_timings_s: dict[str, float] = {}
@@ -233,17 +234,20 @@ class CaptureService:
         try:
             self._open_devices()
         except ApplianceError as exc:
-            # Logged (and published) once per fault, not at every retry while a controller stays unplugged.
-            repeated = self.fault == {"type": exc.problem_type, "detail": exc.detail}
-            if not repeated:
+            # Published once per fault, not at every retry while a controller stays unplugged.
+            if self.fault != {"type": exc.problem_type, "detail": exc.detail}:
                 self._enter_fault(exc)
+            # Logged once per kind of fault: the OS words one vanished port differently from retry
+            # to retry ("No such file", "Resource temporarily unavailable").
+            repeated = self._retrying_after == exc.problem_type
+            self._retrying_after = exc.problem_type
             log.log(logging.DEBUG if repeated else logging.ERROR, "rig fault: %s; retrying", exc.detail)
             return False
         finally:
             self.probed.set()
         if self.fault is not None:
             log.info("rig recovered from %s", self.fault["type"])
-        self.fault = None
+        self.fault = self._retrying_after = None
         self.rig_state = "idle"
         return True
 
