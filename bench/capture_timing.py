@@ -140,7 +140,12 @@ def compare_with_preview_client(config: AppConfig, captures: int) -> None:
                     reader = MjpegReader(daemon.base) if phase == "MJPEG client" else None
                     if reader:
                         reader.start()
-                        time.sleep(1.0)  # the preview runs before the capture, as at a kiosk
+                        # The stream's first frame first (a busy machine is slow to connect), then the
+                        # preview runs a second before the capture, as at a kiosk.
+                        connected_by = time.monotonic() + 10.0
+                        while not reader.times and time.monotonic() < connected_by:
+                            time.sleep(0.02)
+                        time.sleep(1.0)
                         window = [t for t in reader.times if t > time.monotonic() - 0.8]
                         if len(window) > 1:
                             rates.append((len(window) - 1) / (window[-1] - window[0]))
