@@ -275,7 +275,7 @@ def test_guidance_follows_a_moving_finger_and_auto_capture_fires_once_settled(tm
             with client.stream("GET", "/v1/events") as events:
                 reader = MjpegReader(daemon.base)  # someone watches: the preview runs
                 reader.start()
-                codes, auto_id, kind = [], None, None
+                codes, auto_id, kind, codes_when_fired = [], None, None, []
                 deadline = time.monotonic() + 40
                 for line in events.iter_lines():
                     assert time.monotonic() < deadline, codes
@@ -288,12 +288,13 @@ def test_guidance_follows_a_moving_finger_and_auto_capture_fires_once_settled(tm
                     if kind == "placement" and (not codes or codes[-1] != data["code"]):
                         codes.append(data["code"])
                     elif kind == "auto_capture":
-                        auto_id = data["id"]
+                        auto_id, codes_when_fired = data["id"], list(codes)
                     elif kind == "job" and data["id"] == auto_id and data["state"] in ("succeeded", "failed"):
                         break
                 reader.stop.set()
             record = client.get(f"/v1/captures/{auto_id}").json()
     assert record["state"] == "succeeded" and record["label"] == "auto-capture", record
-    assert codes[0] == "no_finger" and codes[-1] == "ready", codes
-    order = [codes.index(code) for code in ("no_finger", "move_left", "farther", "ready")]
+    # The capture fired on "ready"; what the preview says while it is reconstructed may differ.
+    assert codes_when_fired[0] == "no_finger" and codes_when_fired[-1] == "ready", codes
+    order = [codes_when_fired.index(code) for code in ("no_finger", "move_left", "farther", "ready")]
     assert order == sorted(order), codes
