@@ -379,8 +379,11 @@ def consistent_values(
 # Pixels solved together: K rows of this many pixels and the temporaries of one block
 # (0.5 MB each for 7 LEDs in float32) stay in cache, so the rules' passes cost little
 # more than numpy's call overhead (smaller blocks pay more of it: 2048 is 20 % slower,
-# whole arrays 40 %); and no temporary ever has the size of the whole stack.
-BLOCK_PIXELS = 16384
+# whole arrays 40 %); and no temporary ever has the size of the whole stack. On the
+# pipeline's two threads a block of 16k pixels held the GIL 29 % of its time (that call
+# overhead), one of 32k 17 %: normals 2.3-2.9x -> 1.8-2.1x of plain least squares at 1.3 MP,
+# idle (bench.reconstruct), for about 10 % more CPU on one thread.
+BLOCK_PIXELS = 32768
 
 
 def solve_lambertian(
