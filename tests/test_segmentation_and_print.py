@@ -35,7 +35,7 @@ def test_mask_from_frames_alone_is_one_filled_region_inside_the_finger(default_c
     world, ambient, frames, _, _ = default_capture
     lit = np.clip(frames.astype(np.float32) - ambient, 0, None)
     lit[:, 300:304, 300:304] = 0  # a dust speck: a hole the mask must fill
-    mask = segment_finger(lit, rim_px=3)
+    mask = segment_finger(lit.max(axis=0), rim_px=3)
     truth = world.surface.mask
     assert cv2.connectedComponents(mask.astype(np.uint8))[0] == 2  # background + one region
     assert mask[300:304, 300:304].all()
@@ -45,9 +45,9 @@ def test_mask_from_frames_alone_is_one_filled_region_inside_the_finger(default_c
 
 def test_no_finger_is_a_named_failure():
     with pytest.raises(FingerNotDetected):
-        segment_finger(np.zeros((3, 50, 60), np.float32))
-    speck = np.zeros((3, 100, 100), np.float32)
-    speck[:, 10:18, 10:18] = 100  # bright, but far too small for a finger
+        segment_finger(np.zeros((50, 60), np.float32))
+    speck = np.zeros((100, 100), np.float32)
+    speck[10:18, 10:18] = 100  # bright, but far too small for a finger
     with pytest.raises(FingerNotDetected, match="no finger detected"):
         segment_finger(speck)
 
@@ -73,18 +73,18 @@ def test_mask_keeps_dark_skin_on_a_rolled_finger():
     world = SimulatedWorld.from_config(AppConfig(**deep_merge(SMALL_RIG, {"simulator": {
         "albedo_variation": 0.3, "roll_deg": 8.0}})))
     ambient, frames = render_stack(world)
-    mask = segment_finger(np.clip(frames.astype(np.float32) - ambient, 0, None))
+    mask = segment_finger(np.clip(frames.astype(np.float32) - ambient, 0, None).max(axis=0))
     moderate, steep = _kept_by_slope(mask, world)
     assert moderate > 0.995 and steep > 0.95
     assert not (mask & ~world.surface.mask).any()
 
 
 def test_mask_grows_only_into_dim_skin_joined_to_the_finger():
-    lit = np.full((3, 120, 160), 5.0, np.float32)       # dark background
-    lit[:, 20:100, 40:100] = 200.0                      # the finger's confident core
-    lit[:, 20:100, 30:40] = 60.0                        # its steep side: dim, but joined to it
-    lit[:, 30:60, 120:150] = 60.0                       # as dim, apart from it: not the finger
-    lit[:, 70:74, 60:64] = 15.0                         # a dark spot on the skin: a hole, filled
+    lit = np.full((120, 160), 5.0, np.float32)       # dark background
+    lit[20:100, 40:100] = 200.0                      # the finger's confident core
+    lit[20:100, 30:40] = 60.0                        # its steep side: dim, but joined to it
+    lit[30:60, 120:150] = 60.0                       # as dim, apart from it: not the finger
+    lit[70:74, 60:64] = 15.0                         # a dark spot on the skin: a hole, filled
     mask = segment_finger(lit, rim_px=0)
     assert mask[25:95, 32:98].all()
     assert not mask[:, 110:].any() and not mask[:, :29].any() and not mask[:19].any()

@@ -6,7 +6,6 @@ import cv2
 import numpy as np
 
 from appliance.errors import FingerNotDetected
-from appliance.pipeline import parallel
 
 
 def largest_part(mask: np.ndarray, *, connectivity: int) -> np.ndarray:
@@ -67,14 +66,14 @@ def class_levels(histogram: np.ndarray, threshold: float) -> tuple[float, float]
 
 
 def segment_finger(
-    lit: np.ndarray,
+    brightest: np.ndarray,
     *,
     rim_px: int | None = None,
     weak_fraction: float = 0.2,
     rim_fraction: float = 0.007,
     min_area_fraction: float = 0.02,
 ) -> np.ndarray:
-    """Finger mask from ambient-subtracted frames.
+    """Finger mask from the brightest of the ambient-subtracted frames at every pixel.
 
     The brightest value over the LEDs separates skin from background: every skin pixel
     faces some LED closely, the background is darker, further away and shadowed by the
@@ -95,8 +94,8 @@ def segment_finger(
 
     Parameters
     ----------
-    lit : (K, H, W) float
-        Frames with ambient subtracted (any scale).
+    brightest : (H, W) float
+        The largest value over the frames, ambient subtracted (any scale).
     rim_px : int, optional
         Erosion away from the silhouette, pixels; by default from the finger's size.
     weak_fraction : float
@@ -116,12 +115,7 @@ def segment_finger(
     FingerNotDetected
         When nothing bright enough and large enough is in view.
     """
-    brightness = np.empty(lit.shape[1:], dtype=np.float32)
-
-    def brightest(rows: slice) -> None:
-        np.max(lit[:, rows], axis=0, out=brightness[rows])
-
-    parallel.map_pieces(brightest, parallel.spans(lit.shape[1], least=64))  # bands of rows on the threads
+    brightness = np.asarray(brightest, dtype=np.float32)
     top = float(np.percentile(brightness[::2, ::2], 99.5))  # a quarter of the pixels fixes the scale
     if top <= 0:
         raise FingerNotDetected("the frames are dark: no finger in view")

@@ -24,7 +24,7 @@ from appliance.camera_frame import pixel_grid_mm
 from appliance.errors import BadInput
 from appliance.pipeline import parallel
 from appliance.pipeline.flat_field import flat_field
-from appliance.pipeline.integrate import gradients_from_normals, integrate_normals
+from appliance.pipeline.integrate import bounding_box, gradients_from_normals, integrate_normals
 from appliance.pipeline.lambertian import PixelSolution, RejectionSettings, solve_lambertian
 from appliance.pipeline.lights import LightSet, check_not_degenerate
 from appliance.pipeline.mask import segment_finger
@@ -111,9 +111,10 @@ def check_frames(frames: np.ndarray, ambient: np.ndarray | None, saturation_leve
 
 def frame_signals(frames: np.ndarray, gains: np.ndarray | None, ambient: np.ndarray,
                   saturation_level: float) -> tuple[np.ndarray, np.ndarray]:
-    """The frames' signal, ambient removed, flat-fielded and clipped at zero, ``(K, H, W)``
-    float32, and the values at or above ``saturation_level`` (judged on the raw values),
-    ``(K, H, W)`` bool: frame by frame on the pipeline's threads."""
+    """The frames' signal, ambient removed, flat-fielded and clipped at zero, float32, and
+    the values at or above ``saturation_level`` (judged on the raw values), bool: frame by
+    frame on the pipeline's threads. ``frames`` and ``gains`` are ``(K, ...)`` stacks of
+    whole frames ``(K, H, W)`` or of their masked pixels ``(K, N)``, ``ambient`` of one."""
     lit = np.empty(frames.shape, dtype=np.float32)
     saturated = np.empty(frames.shape, dtype=bool)
     if frames.dtype.kind in "ui":
@@ -129,6 +130,25 @@ def frame_signals(frames: np.ndarray, gains: np.ndarray | None, ambient: np.ndar
 
     parallel.map_pieces(one_frame, range(len(frames)))
     return lit, saturated
+
+
+def brightest_signal(frames: np.ndarray, gains: np.ndarray | None, ambient: np.ndarray) -> np.ndarray:
+    """``(H, W)`` float32: the largest of ``frame_signals``' signals at every pixel (what
+    the finger is segmented on), in bands of rows on the pipeline's threads, with no
+    stack of signals made."""
+    brightest = np.empty(frames.shape[1:], dtype=np.float32)
+
+    def rows(part: slice) -> None:
+        if gains is None:
+            # Removing the ambient and clipping at zero commute with the maximum: one
+            # subtraction a pixel instead of one a frame.
+            np.subtract(frames[:, part].max(axis=0), ambient[part], out=brightest[part], dtype=np.float32)
+        else:
+            np.max(flat_field(frames[:, part], gains[:, part], ambient=ambient[part]), axis=0, out=brightest[part])
+        np.maximum(brightest[part], 0.0, out=brightest[part])
+
+    parallel.map_pieces(rows, parallel.spans(len(brightest), least=64))
+    return brightest
 
 
 def _confidence(solution: PixelSolution, light_count: int) -> np.ndarray:
@@ -176,11 +196,27 @@ def make_samples(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, ma
                  x: np.ndarray | None, y: np.ndarray | None, *, noise_scale: float = 1.0) -> Samples:
     """The ``mask``'s pixels of the ``(K, H, W)`` stacks and ``(H, W)`` images (``x``, ``y``
     in mm, None where the lights are distant)."""
+    return _samples(on_mask_columns(lit, mask), on_mask_columns(saturated, mask), ambient, mask, x, y,
+                    noise_scale=noise_scale)
+
+
+def masked_samples(frames: np.ndarray, gains: np.ndarray | None, ambient: np.ndarray, mask: np.ndarray,
+                   saturation_level: float, x: np.ndarray | None, y: np.ndarray | None) -> Samples:
+    """``make_samples`` of ``frame_signals``, made from the raw frames' masked pixels alone
+    (the whole frames' signals are never made)."""
+    lit, saturated = frame_signals(on_mask_columns(frames, mask), None if gains is None else on_mask_columns(gains, mask),
+                                   ambient[mask], saturation_level)
+    return _samples(lit, saturated, ambient, mask, x, y)
+
+
+def _samples(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, mask: np.ndarray,
+             x: np.ndarray | None, y: np.ndarray | None, *, noise_scale: float = 1.0) -> Samples:
+    """``Samples`` of the masked ``(K, N)`` values, with the floor and places of the ``mask``'s pixels."""
     # Three standard deviations of the ambient frame's noise (raw units); averaging
     # ``noise_scale**2`` pixels divides it by ``noise_scale``.
     dark_floor = (3.0 * ambient_noise_dn(ambient[mask]) / noise_scale).astype(np.float32)
     places = [None if grid is None else grid[mask] for grid in (x, y)]
-    return Samples(on_mask_columns(lit, mask), on_mask_columns(saturated, mask), dark_floor, *places)
+    return Samples(lit, saturated, dark_floor, *places)
 
 
 def on_mask_columns(stack: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -188,10 +224,18 @@ def on_mask_columns(stack: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
     ``stack[:, mask]`` comes out Fortran-ordered (each pixel's K values together), and a
     reduction over K on that layout (``max(axis=0)``, the rules' commonest step) is a
-    thousand times slower than on rows; ``np.compress`` gathers row by row, and faster.
-    (Memory-bound: two threads gathered no faster.)
+    thousand times slower than on rows. Frame by frame (on the pipeline's threads), a
+    boolean index of the mask's box is three to four times faster than ``np.compress``.
     """
-    return np.compress(mask.ravel(), stack.reshape(len(stack), -1), axis=1)
+    box = bounding_box(mask) if mask.any() else np.s_[:0, :0]
+    inside = mask[box]
+    columns = np.empty((len(stack), np.count_nonzero(inside)), dtype=stack.dtype)
+
+    def one_frame(k: int) -> None:
+        columns[k] = stack[k][box][inside]
+
+    parallel.map_pieces(one_frame, range(len(stack)))
+    return columns
 
 
 def lights_at(samples: Samples, lights: LightSet, heights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -430,16 +474,15 @@ def _reconstruct(
         raise BadInput("LEDs given by position_mm need pixel_pitch_mm to place the pixels in mm")
     saturation_level = settings.saturation_fraction * (2**bit_depth - 1)
     # The frames are read as they come (no float copy of the stack): saturation is judged
-    # on the raw values, and the one float32 stack is the ambient-subtracted signal.
+    # on the raw values, and the ambient-subtracted signal is made on the mask's pixels only.
     frames = np.asarray(frames)
     ambient_frame = np.zeros(frames.shape[1:], np.float32) if ambient is None else np.asarray(ambient, np.float32)
     check_frames(frames, None if ambient is None else ambient_frame, saturation_level)
     if gains is not None and not np.all(gains > 0):
         raise BadInput("gain maps must be positive everywhere")
-    lit, saturated = frame_signals(frames, gains, ambient_frame, saturation_level)
     shape = frames.shape[1:]
     if mask is None:
-        mask = segment_finger(lit)
+        mask = segment_finger(brightest_signal(frames, gains, ambient_frame))
     elif mask.shape != shape:
         raise BadInput(f"mask is {mask.shape}, frames are {shape}")
     timings["mask"] = time.perf_counter() - clock
@@ -451,13 +494,15 @@ def _reconstruct(
     if lights.any_near:
         clock = time.perf_counter()
         factor = max(1, int(round(COARSE_PITCH_MM / pitch)))
+        # The coarse grid's values are block means of the whole frames' signals.
+        lit, saturated = frame_signals(frames, gains, ambient_frame, saturation_level)
         smooth_depth = coarse_depth(lit, saturated, ambient_frame, mask, x, y, pitch, lights, settings, factor)
+        del lit, saturated
         heights = smooth_depth[mask]
         timings["near_light"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
-    samples = make_samples(lit, saturated, ambient_frame, mask, x, y)
-    del lit, saturated  # the samples hold all the pipeline needs of them from here on
+    samples = masked_samples(frames, gains, ambient_frame, mask, saturation_level, x, y)
     # Its own stage: the masked gather serves any solve (the bench's plain least squares
     # takes its samples the same way, outside its timing).
     timings["samples"] = time.perf_counter() - clock
