@@ -116,6 +116,8 @@ def segment_finger(
         When nothing bright enough and large enough is in view.
     """
     brightness = np.asarray(brightest, dtype=np.float32)
+    if brightness.ndim != 2:
+        raise ValueError(f"segment_finger takes one (H, W) image of the brightest values, not {brightness.shape}")
     top = float(np.percentile(brightness[::2, ::2], 99.5))  # a quarter of the pixels fixes the scale
     if top <= 0:
         raise FingerNotDetected("the frames are dark: no finger in view")
