@@ -112,9 +112,9 @@ def check_frames(frames: np.ndarray, ambient: np.ndarray | None, saturation_leve
         if frame.dtype.kind == "f" and not np.isfinite(frame).all():
             raise BadInput(f"frame {k} contains NaN or infinite values")
         sample = frame[::4, ::4]
-        if np.mean(sample > lit_above) < 0.01:
+        if np.count_nonzero(sample > lit_above) < 0.01 * sample.size:
             raise BadInput(f"frame {k} is dark: no light above ambient")
-        if np.mean(sample >= saturation_level) > 0.5:
+        if np.count_nonzero(sample >= saturation_level) > 0.5 * sample.size:
             raise BadInput(f"frame {k} is saturated over more than half of the image")
 
 
@@ -161,16 +161,18 @@ def brightest_signal(frames: np.ndarray, gains: np.ndarray | None, ambient: np.n
 
 
 def _confidence(solution: PixelSolution, light_count: int) -> np.ndarray:
-    """Confidence in [0, 1]: more usable lights and a smaller relative residual are better.
+    """Confidence ``(N,)`` float32 in [0, 1]: more usable lights and a smaller relative
+    residual are better.
 
     Three lights only just determine a normal (no redundancy to catch an outlier), so they
     count for a third; the residual term falls to a half at 10 % of the albedo.
     """
-    used = solution.lights_used
-    redundancy = np.clip((used - 2) / max(min(light_count, 5) - 2, 1), 0.0, 1.0)
-    rho = np.maximum(solution.albedo, 1e-12)
-    fit = 1.0 / (1.0 + (solution.residual / (0.1 * rho)) ** 2)
-    return np.where(solution.solved, redundancy * fit, 0.0)
+    # The redundancy of every count of lights, looked up: an unsolved pixel uses none, so 0.
+    redundancy = np.clip((np.arange(light_count + 1) - 2) / max(min(light_count, 5) - 2, 1), 0.0, 1.0)
+    ratio = solution.residual / (np.float32(0.1) * np.maximum(solution.albedo, np.float32(1e-12)))
+    ratio *= ratio
+    ratio += np.float32(1.0)
+    return np.take(redundancy.astype(np.float32), solution.lights_used) / ratio
 
 
 @dataclasses.dataclass(frozen=True)
