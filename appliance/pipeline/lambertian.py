@@ -68,12 +68,19 @@ class PixelSolution:
     valid : (K, N) bool, the values the solution used.
     solved : (N,) bool, at least ``MIN_LIGHTS`` values and a well-conditioned system.
     residual : (N,) float, RMS of (measured - predicted) over the used values.
+    albedo : (N,) float, ``rho``, the scaled normals' lengths (worked out from them when
+        not given: the solve gives them, made while each block is in cache).
     """
 
     scaled_normals: np.ndarray
     valid: np.ndarray
     solved: np.ndarray
     residual: np.ndarray
+    albedo: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.albedo is None:
+            object.__setattr__(self, "albedo", _lengths(self.scaled_normals))
 
     @classmethod
     def concatenate(cls, parts: list["PixelSolution"]) -> "PixelSolution":
@@ -81,12 +88,8 @@ class PixelSolution:
         return cls(np.concatenate([part.scaled_normals for part in parts]),
                    np.concatenate([part.valid for part in parts], axis=1),
                    np.concatenate([part.solved for part in parts]),
-                   np.concatenate([part.residual for part in parts]))
-
-    # Worked out once (the pipeline reads it three times), frozen as the fields are.
-    @functools.cached_property
-    def albedo(self) -> np.ndarray:
-        return _lengths(self.scaled_normals)
+                   np.concatenate([part.residual for part in parts]),
+                   np.concatenate([part.albedo for part in parts]))
 
     @property
     def normals(self) -> np.ndarray:
@@ -95,9 +98,10 @@ class PixelSolution:
 
     def normals_of(self, pixels: slice) -> np.ndarray:
         """``normals[pixels]``, made for those pixels alone."""
-        rho = _lengths(self.scaled_normals[pixels])
+        rho = self.albedo[pixels]
         return self.scaled_normals[pixels] / np.maximum(rho, np.finfo(rho.dtype).tiny)[:, None]
 
+    # Worked out once (the pipeline reads it three times), frozen as the fields are.
     @functools.cached_property
     def lights_used(self) -> np.ndarray:
         return counts(self.valid).astype(np.int64) * self.solved
@@ -434,6 +438,7 @@ def solve_lambertian(
     valid = np.zeros((count, pixels), dtype=bool)
     solved = np.zeros(pixels, dtype=bool)
     residual = np.zeros(pixels, dtype=dtype)
+    albedo = np.zeros(pixels, dtype=dtype)
 
     def solve_block(start: int) -> None:
         block = slice(start, start + BLOCK_PIXELS)
@@ -444,10 +449,11 @@ def solve_lambertian(
         block_scaled, valid[:, block], solved[block], residual[block] = _solve_block(
             values, saturated[:, block], noise, lights.astype(dtype, copy=False), settings)
         scaled[block] = block_scaled.T
+        albedo[block] = _lengths(block_scaled.T)  # on the block's contiguous rows
 
     # Each block writes only its own pixels: the blocks run on the pipeline's threads.
     parallel.map_pieces(solve_block, range(0, pixels, BLOCK_PIXELS))
-    return PixelSolution(scaled, valid, solved, residual)
+    return PixelSolution(scaled, valid, solved, residual, albedo)
 
 
 def _solve_block(values: np.ndarray, saturated: np.ndarray, dark_floor: np.ndarray, directions: np.ndarray,
