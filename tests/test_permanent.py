@@ -1,5 +1,6 @@
-"""Start-up objects of the CLI's own process are frozen out of garbage collection; callers of
-``cli.main`` in a longer-lived process (this test run) keep their collector as it was."""
+"""Start-up objects of the CLI's own process are frozen out of garbage collection, and the
+process ends without its teardown; callers of ``cli.main`` in a longer-lived process (this
+test run) keep their collector as it was, and go on."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import sys
 import pytest
 
 from appliance import cli
-from appliance.permanent import permanent
+from appliance.permanent import exit_at_once, permanent
 from tests.conftest import subprocess_env
 
 CHILD = """
@@ -37,4 +38,23 @@ def test_another_process_keeps_its_collector():
         assert gc.isenabled()
     with pytest.raises(SystemExit):
         cli.main(["leds", "--help"])  # imports the command's module in this process
+    exit_at_once(0)  # returns here: this test run goes on
     assert gc.isenabled() and gc.get_freeze_count() == frozen
+
+
+ENDING = """
+import atexit, sys
+from appliance.permanent import exit_at_once, own_process
+own_process()
+atexit.register(lambda: print("torn down"))
+print("written", end="")  # still in the buffer
+sys.stderr.write("logged")
+exit_at_once(3)
+print("after the end")
+"""
+
+
+def test_the_own_process_ends_at_once_with_its_output_flushed():
+    done = subprocess.run([sys.executable, "-c", ENDING], capture_output=True, text=True, env=subprocess_env(),
+                          timeout=60)
+    assert (done.returncode, done.stdout, done.stderr) == (3, "written", "logged")

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from appliance.commands.options import parse_led_list, progress_printer, read_capture_argument
 from appliance.interchange import nbis_engine
-from appliance.permanent import permanent
+from appliance.permanent import exit_at_once, is_own_process, permanent
 from appliance.storage.atomic import atomic_folder
 
 
@@ -29,6 +30,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, config_loader) -> int:
+    blas_on_one_thread()
     nbis_engine.prepare_nfiq2()
     progress = progress_printer("reconstruct")
     # The command's steps (seconds of this thread's wall clock; ``pipeline`` holds the
@@ -68,7 +70,22 @@ def run(args: argparse.Namespace, config_loader) -> int:
     report = {"out": str(args.out), "timings_s": result.timings_s, "command_s": steps_s,
               "background_s": background_s, **result.figures, "quality": assessing.result()}
     print(json.dumps(report, indent=2))
+    exit_at_once(0)  # every file is written and synced: nothing is left for the teardown to do
     return 0
+
+
+def blas_on_one_thread() -> None:
+    """OpenBLAS without worker threads in the command's own process, unless its environment
+    says otherwise; called before numpy loads.
+
+    numpy, OpenCV and scipy each bring an OpenBLAS that starts a worker per further core as it
+    loads, and the workers spin a while before they sleep: 0.1 s of CPU taken from the frames'
+    decoding and NFIQ 2's model on a 2-core board. The pipeline runs BLAS on one thread anyway (its calls
+    are tiny; ``threadpool_limits`` in ``pipeline.reconstruct``), and nothing else here
+    calls BLAS on arrays big enough for threads.
+    """
+    if is_own_process():
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def timed(seconds: dict[str, float], step: str, function, *args, **kwargs):

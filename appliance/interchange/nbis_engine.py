@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 import threading
 from typing import TYPE_CHECKING
 
@@ -75,16 +76,33 @@ def _extractor(with_nfiq2: bool):
 
 
 def prepare_nfiq2() -> None:
-    """Start building NFIQ 2's model (about 0.3 s) on a thread of its own.
+    """Start building NFIQ 2's model (about 0.3 s of CPU) on a thread of its own, in idle time.
 
     The bindings let go of the GIL while NIST's library builds it, so a process that will
     score a print reads and reconstructs meanwhile; ``nfiq2`` waits for the build to end.
+    The thread runs only on a core the rest of the process leaves idle (``idle_priority``):
+    at the ordinary priority it took a core from the frames' decoding and the pipeline's
+    threads, which the person at the kiosk waits for first.
     """
     if _nbis is not None:
         threading.Thread(target=_build_nfiq2_model, name="nfiq2-model", daemon=True).start()
 
 
+def idle_priority() -> None:
+    """The calling thread runs only when its process's other threads leave a core idle.
+
+    Linux's ``SCHED_IDLE`` policy, which a thread can take but not give up again. Kernels
+    schedule each session (autogroup) or cgroup as one, so it yields to its own process,
+    not to another session's load. Elsewhere the thread keeps its priority.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):  # not Linux, or a policy the system refuses
+        pass
+
+
 def _build_nfiq2_model() -> None:
+    idle_priority()
     with _lock:
         try:
             _extractor(True)
