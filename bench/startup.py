@@ -112,7 +112,13 @@ def reconstruct_steps(wall: float, bare: float, start_up: float, report: dict) -
     steps["rest"] = wall - bare - sum(steps.values())
     steps["outside the stages"] = wall - stages
     steps["outside the stages, over python"] = wall - bare - stages
+    # NFIQ 2 scores the print: neither an import, nor reading, nor writing. Its model builds
+    # in idle time from the start and the print is scored beside the writes; what is left is
+    # the wait after them, taken out here (its CPU still shares the cores with every step).
+    steps["  less NFIQ 2's wait: imports, reading, writing"] = wall - bare - stages - steps.get("quality", 0.0)
     steps["stages"] = stages
+    if "quality" in report.get("background_s", {}):
+        steps["NFIQ 2 and the verdict on their thread, from the pipeline's end"] = report["background_s"]["quality"]
     return steps
 
 
