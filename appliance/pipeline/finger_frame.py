@@ -25,7 +25,7 @@ import dataclasses
 
 import numpy as np
 
-from appliance.pipeline.lines import interp_rows
+from appliance.pipeline import parallel
 
 # The shaft (where the finger is close to a cylinder) starts this many half-widths of the
 # finger below its tip: a fingertip's cap is about a half-width long.
@@ -100,16 +100,16 @@ def _section_coordinate(rows: np.ndarray, depth: np.ndarray, pitch_rad: float, i
         - np.sin(pitch_rad) * depth / pixel_pitch_mm
 
 
-def _continued_along_lines(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """``values`` (n, m) float32 continued off ``valid`` along each line (axis 1): before
-    its first valid entry by that entry, after its last by that one (a finger's column is
-    one run of skin; within a gap the last value serves); 0 on lines without one."""
-    first = np.argmax(valid, axis=1)
-    last = valid.shape[1] - 1 - np.argmax(valid[:, ::-1], axis=1)
-    lines = np.arange(valid.shape[0])
-    places = np.arange(valid.shape[1])[None, :]
-    ends = np.where(places < first[:, None], values[lines, first][:, None], values[lines, last][:, None])
-    return np.where(valid, values, np.where(valid.any(axis=1)[:, None], ends, np.float32(0.0)))
+def _continued_down_columns(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``values`` (n, m) float32 continued off ``valid`` down each column (axis 0): above
+    its first valid entry by that entry, below its last by that one (a finger's column is
+    one run of skin; within a gap the last value serves); 0 in columns without one."""
+    first = np.argmax(valid, axis=0)
+    last = valid.shape[0] - 1 - np.argmax(valid[::-1], axis=0)
+    columns = np.arange(valid.shape[1])
+    places = np.arange(valid.shape[0])[:, None]
+    ends = np.where(places < first, values[first, columns], values[last, columns])
+    return np.where(valid, values, np.where(valid.any(axis=0), ends, np.float32(0.0)))
 
 
 def sections(depth: np.ndarray, mask: np.ndarray, *, pitch_rad: float, pixel_pitch_mm: float) -> Sections:
@@ -119,44 +119,64 @@ def sections(depth: np.ndarray, mask: np.ndarray, *, pitch_rad: float, pixel_pit
     height = mask.shape[0]
     rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     top, bottom, left, right = int(rows_on[0]), int(rows_on[-1]) + 1, int(cols_on[0]), int(cols_on[-1]) + 1
-    # The finger's box, a column to a line: every operation below runs down the columns.
-    inside = np.ascontiguousarray(mask[top:bottom, left:right].T)
-    lines, length = inside.shape
-    filled = _continued_along_lines(np.ascontiguousarray(depth[top:bottom, left:right].T, dtype=np.float32), inside)
+    inside = np.ascontiguousarray(mask[top:bottom, left:right])
+    length, width = inside.shape
+    filled = _continued_down_columns(depth[top:bottom, left:right].astype(np.float32), inside)
+    # Each column's planes are found along it: the columns are the lines, laid end to end.
     rows = np.arange(top, bottom, dtype=float)
-    coordinate = _section_coordinate(rows[None, :], filled, pitch_rad, height, pixel_pitch_mm)
+    coordinate = _section_coordinate(rows[None, :], filled.T, pitch_rad, height, pixel_pitch_mm)
     # Along a column the planes' coordinate rises with the row (it falls back only beyond
     # the silhouette, where the skin turns away by more than 90 degrees less the pitch).
     coordinate = np.maximum.accumulate(coordinate, axis=1)
-    on = coordinate[inside]
+    on = coordinate[inside.T]
     first_row, last_row = int(np.floor(on.min())), int(np.ceil(on.max()))
-    wanted = np.arange(first_row, last_row + 1, dtype=float)
-    through = interp_rows(np.broadcast_to(wanted, (lines, wanted.size)), coordinate,
-                          np.broadcast_to(rows, coordinate.shape)).astype(np.float32)
-    # Planes beyond a column's box (NaN) are off the finger; they are continued as at its edge.
-    on_finger = np.isfinite(through)
-    through = np.where(on_finger, through - np.float32(top),
-                       np.where(wanted[None, :] < coordinate[:, :1], np.float32(0.0), np.float32(length - 1)))
+    through = _planes_through_columns(coordinate, np.arange(first_row, last_row + 1, dtype=float)).T.astype(
+        np.float32, order="C")
+    # Planes beyond a column's box are off the finger, and continued as at its edge.
+    on_finger = (through >= 0.0) & (through <= length - 1.0)
+    through = np.clip(through, np.float32(0.0), np.float32(length - 1.0))
     below = np.minimum(through.astype(np.int32), max(length - 2, 0))
     fraction = through - below
-    at = below + (np.arange(lines, dtype=np.int32) * length)[:, None]
+    at = below * width + np.arange(width, dtype=np.int32)
     lower = np.take(filled, at)
-    z = lower + fraction * (np.take(filled, at + 1) - lower)
-    on_finger &= np.take(inside, at + (fraction >= 0.5))
+    z = lower + fraction * (np.take(filled, at + width) - lower)
+    on_finger &= np.take(inside, at + np.where(fraction >= 0.5, width, 0))
     # zeta = cos * z - sin * y, y = ((height - 1) / 2 - row) * pitch
     zeta = np.float32(np.cos(pitch_rad)) * z + np.float32(np.sin(pitch_rad) * pixel_pitch_mm) * (
         through + np.float32(top - (height - 1) / 2.0))
-    through += np.float32(top)
     return Sections(
-        depth=np.where(on_finger, zeta, np.float32(np.nan)).T.copy(),
-        mask=on_finger.T.copy(),
-        image_rows=through.T.copy(),
+        depth=np.where(on_finger, zeta, np.float32(np.nan)),
+        mask=on_finger,
+        image_rows=through + np.float32(top),
         first_row=first_row,
         left=left,
         pitch_rad=float(pitch_rad),
         image_shape=mask.shape,
         pixel_pitch_mm=pixel_pitch_mm,
     )
+
+
+def _planes_through_columns(coordinate: np.ndarray, planes: np.ndarray) -> np.ndarray:
+    """``(lines, p)``: where each of ``planes`` (p,) meets each line of ``coordinate``
+    (lines, n), rising along every line, as a fractional index into the line; in [-1, 0)
+    before a line's first value and in (n - 1, n] past its last.
+
+    One ``np.interp`` over the lines laid end to end, a unit apart (``lines.interp_rows``
+    without its masking: the place between two lines tells which end a plane lies off).
+    """
+    lines, n = coordinate.shape
+    shift = np.arange(lines) * (float(np.max(coordinate[:, -1] - coordinate[:, 0])) + 1.0) - coordinate[:, 0]
+    points = (coordinate + shift[:, None]).ravel()
+    at = planes[None, :] + shift[:, None]
+    places = np.empty(at.shape)
+    index = np.arange(points.size, dtype=float)
+
+    def part(span: slice) -> None:
+        places[span] = np.interp(at[span], points, index, left=-1.0, right=float(points.size))
+
+    parallel.map_pieces(part, parallel.spans(lines, least=64))
+    places -= (np.arange(lines) * n)[:, None]
+    return places
 
 
 def shaft_lines(valid: np.ndarray, *, line_mm: float, pixel_pitch_mm: float) -> np.ndarray:

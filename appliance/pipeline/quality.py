@@ -8,6 +8,7 @@ figures summarise the usable blocks.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import cv2
 import numpy as np
@@ -35,6 +36,10 @@ class BlockFigures:
 
 # Blocks whose spectra are taken in one batched transform (bounds the batch's memory).
 SPECTRUM_BATCH = 32
+# Blocks are zero-padded this many times over for their spectra: the spectrum's mean radius
+# near its peak (``_peak_radii``) moves by under 0.01 % (median; 0.25 % at most) between
+# two- and eightfold padding, as it does with four.
+ZERO_PADDING = 2
 # The ridges' frequency is the spectrum's mean within this factor of its peak's: wide
 # enough for both lobes of a peak split by a minutia, short of the second harmonic.
 PEAK_SPREAD = 1.5
@@ -53,9 +58,8 @@ def block_figures(
     """Measure every ``block_px`` square block (half-overlapping) that lies on the finger,
     or the blocks centred on ``centres_px`` ``(B, 2)`` (rows, columns) that do.
 
-    The ridge period comes from the peak of the block's Hann-windowed power spectrum,
-    zero-padded fourfold and refined by a parabola through the peak and its radial
-    neighbours, so the period is read to a small fraction of a bin.
+    The ridge period comes from the block's Hann-windowed, zero-padded power spectrum
+    near its peak (``_peak_radii``), read to a small fraction of a bin.
     """
     grey = image.astype(np.float32)
     if centres_px is None:
@@ -68,17 +72,17 @@ def block_figures(
     inside = ((corners >= 0).all(axis=1) & (corners[:, 0] + block_px <= image.shape[0])
               & (corners[:, 1] + block_px <= image.shape[1]))
     corners = corners[inside]
-    covered = cv2.integral(mask.astype(np.uint8))
     tops, lefts = corners[:, 0], corners[:, 1]
-    on_mask = (covered[tops + block_px, lefts + block_px] - covered[tops, lefts + block_px]
-               - covered[tops + block_px, lefts] + covered[tops, lefts])
+    on_mask = _block_sums(cv2.integral(mask.astype(np.uint8)), tops, lefts, block_px)
     tops, lefts = tops[on_mask >= min_coverage * block_px**2], lefts[on_mask >= min_coverage * block_px**2]
     offsets = np.arange(block_px)
-    take = np.s_[(tops[:, None] + offsets)[:, :, None], (lefts[:, None] + offsets)[:, None, :]]
-    blocks = grey[take]  # (B, block_px, block_px)
-    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)[take].astype(np.float64)
-    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)[take].astype(np.float64)
-    jxx, jyy, jxy = ((a * b).sum(axis=(1, 2)) for a, b in ((gx, gx), (gy, gy), (gx, gy)))
+    blocks = grey[(tops[:, None] + offsets)[:, :, None], (lefts[:, None] + offsets)[:, None, :]]  # (B, block_px, block_px)
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+    # The structure tensor's sums over each block, from integral images of the whole image
+    # (the blocks overlap: fewer products than block by block).
+    sums = cv2.integral(cv2.merge([gx * gx, gy * gy, gx * gy]), sdepth=cv2.CV_64F)
+    jxx, jyy, jxy = (_block_sums(sums[..., k], tops, lefts, block_px) for k in range(3))
     coherence = np.hypot(jxx - jyy, 2 * jxy) / np.maximum(jxx + jyy, 1e-12)
     low, high = _quartiles(blocks.reshape(len(blocks), -1))
     return BlockFigures(
@@ -88,6 +92,13 @@ def block_figures(
         contrast=(high - low) / np.maximum(high + low, 1e-12),
         usable=coherence >= min_coherence,
     )
+
+
+def _block_sums(integral: np.ndarray, tops: np.ndarray, lefts: np.ndarray, block_px: int) -> np.ndarray:
+    """Sums ``(B,)`` over the ``block_px`` square blocks at ``tops``, ``lefts`` of the image
+    whose integral image (``cv2.integral``'s, one larger each way) this is."""
+    bottoms, rights = tops + block_px, lefts + block_px
+    return integral[bottoms, rights] - integral[tops, rights] - integral[bottoms, lefts] + integral[tops, lefts]
 
 
 def _quartiles(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -112,19 +123,8 @@ def _peak_radii(blocks: np.ndarray, block_px: int) -> np.ndarray:
     and which lobe wins flips between two prints of the same skin. Their mean stays on
     the ridges' frequency, and moves smoothly with it.
     """
-    padded = block_px * 4
-    # Ridges closer than 3 pixels or further than a quarter of the block are not ridges:
-    # only the columns of the half-spectrum below a third of a cycle a pixel are transformed.
-    f_rows = np.fft.fftfreq(padded)
-    f_cols = np.fft.rfftfreq(padded)[: int(np.count_nonzero(np.fft.rfftfreq(padded) < 1.0 / 3.0))]
-    radius = np.hypot(f_rows[:, None], f_cols[None, :])
-    band = (radius > 4.0 / block_px) & (radius < 1.0 / 3.0)
+    band = _SpectrumBand.of(block_px)
     window = np.outer(np.hanning(block_px), np.hanning(block_px)).astype(np.float32)
-    flat_radius = radius.reshape(1, -1)
-    # The half-spectrum holds one of every pair of opposite frequencies, but both of those
-    # in its first column.
-    weight = np.where(np.arange(len(f_cols)) == 0, np.float32(0.5), np.float32(1.0))[None, :].repeat(padded, 0)
-    weight = weight.reshape(1, -1)
     radii = np.ones(len(blocks))
 
     def measure(start: int) -> None:
@@ -132,17 +132,55 @@ def _peak_radii(blocks: np.ndarray, block_px: int) -> np.ndarray:
         centred = (batch - batch.mean(axis=(1, 2), keepdims=True)) * window
         # The zero-padded 2-D transform in two passes: along rows, then down the kept columns
         # (on this batch's thread: the batches share out the cores).
-        along_rows = fft.rfft(centred, n=padded, axis=2, workers=1)[:, :, : len(f_cols)]
-        transform = fft.fft(along_rows, n=padded, axis=1, workers=1)
-        spectrum = np.where(band, transform.real**2 + transform.imag**2, np.float32(0.0)).reshape(len(batch), -1)
-        peak = flat_radius[0, np.argmax(spectrum, axis=1)]
-        near = (flat_radius > peak[:, None] / PEAK_SPREAD) & (flat_radius < peak[:, None] * PEAK_SPREAD)
-        power = np.where(near, spectrum * weight, 0.0).astype(np.float64)
-        centroid = (power * flat_radius).sum(axis=1) / np.maximum(power.sum(axis=1), 1e-30)
-        radii[start : start + len(batch)] = np.where(peak > 0, centroid, 1.0)
+        along_rows = fft.rfft(centred, n=band.padded, axis=2, workers=1)[:, :, : band.columns]
+        transform = fft.fft(along_rows, n=band.padded, axis=1, workers=1).reshape(len(batch), -1)[:, band.places]
+        spectrum = transform.real**2 + transform.imag**2  # on the band's frequencies, by radius
+        peak = band.radius[np.argmax(spectrum, axis=1)]
+        # Within the spread of the peak is a run of the band's frequencies in order of radius:
+        # its power and power-weighted radius are sums over that run.
+        first = np.searchsorted(band.radius, peak / PEAK_SPREAD, side="right")
+        stop = np.searchsorted(band.radius, peak * PEAK_SPREAD, side="left")
+        runs = (np.stack([first, stop], axis=1) + np.arange(len(batch))[:, None] * spectrum.shape[1]).ravel()
+        power = spectrum * band.weight
+        total, moment = (np.add.reduceat(values.ravel(), runs, dtype=np.float64)[::2]
+                         for values in (power, power * band.radius))
+        # A block without power in the band (a flat one) has no ridges to measure.
+        radii[start : start + len(batch)] = np.where(total > 0, moment / np.maximum(total, 1e-30), 1.0)
 
     parallel.map_pieces(measure, range(0, len(blocks), SPECTRUM_BATCH))
     return radii
+
+
+@dataclasses.dataclass(frozen=True)
+class _SpectrumBand:
+    """The frequencies of a block's zero-padded half-spectrum that can be ridges, in order
+    of their radius.
+
+    Ridges closer than 3 pixels or further than a quarter of the block are not ridges:
+    only the columns of the half-spectrum below a third of a cycle a pixel are transformed
+    (``columns`` of them, each ``padded`` long: a block zero-padded ``ZERO_PADDING`` times), and of
+    those only the frequencies between those radii are kept (``places``, flat indices).
+    ``weight`` is 1/2 on the first column, whose frequencies the half-spectrum holds with
+    their opposites, else 1.
+    """
+
+    padded: int
+    columns: int
+    places: np.ndarray
+    radius: np.ndarray
+    weight: np.ndarray
+
+    @classmethod
+    @functools.cache
+    def of(cls, block_px: int) -> _SpectrumBand:
+        padded = block_px * ZERO_PADDING
+        f_rows = np.fft.fftfreq(padded)
+        f_cols = np.fft.rfftfreq(padded)[: int(np.count_nonzero(np.fft.rfftfreq(padded) < 1.0 / 3.0))]
+        radius = np.hypot(f_rows[:, None], f_cols[None, :]).ravel()
+        places = np.flatnonzero((radius > 4.0 / block_px) & (radius < 1.0 / 3.0))
+        places = places[np.argsort(radius[places], kind="stable")]
+        weight = np.where(places % len(f_cols) == 0, np.float32(0.5), np.float32(1.0))
+        return cls(padded=padded, columns=len(f_cols), places=places, radius=radius[places], weight=weight)
 
 
 def print_quality(image: np.ndarray, mask: np.ndarray, *, pitch_mm: float) -> dict[str, float]:
