@@ -5,10 +5,10 @@ import pytest
 
 from appliance.config import SceneConfig
 from appliance.pipeline.finger_frame import roll_of_sections, sections, shaft_lines
-from appliance.pipeline.quality import _quartiles, block_figures
+from appliance.pipeline.quality import PEAK_SPREAD, _peak_radii, _quartiles, block_figures, print_quality
 from appliance.pipeline.lines import interp_rows
 from appliance.pipeline.unroll import SKIN_BAND_MM, finger_pitch, skin_bands, smooth_along_lines
-from appliance.simulation.finger import make_finger
+from appliance.simulation.finger import finger_pattern, make_finger, truth_print
 
 POSED_SHAPE, POSED_PITCH = (240, 320), 0.064
 
@@ -58,6 +58,42 @@ def test_block_period_of_ridges_with_a_fork_is_their_mean():
         blocks = block_figures(image, np.ones(image.shape, bool), pitch_mm=1.0, centres_px=np.array([[32, 32]]))
         assert abs(blocks.period_mm[0] / mean_period - 1) < 0.03
 
+
+def _plain_peak_radius(block: np.ndarray, padded: int) -> float:
+    """A block's ridge frequency by its definition: the power-weighted mean radius of its
+    whole zero-padded spectrum, within PEAK_SPREAD of the highest peak between a quarter
+    of the block and three pixels."""
+    size = block.shape[0]
+    windowed = (block - block.mean()) * np.outer(np.hanning(size), np.hanning(size))
+    power = np.abs(np.fft.fft2(windowed, s=(padded, padded))) ** 2
+    radius = np.hypot(*np.meshgrid(np.fft.fftfreq(padded), np.fft.fftfreq(padded), indexing="ij"))
+    power = np.where((radius > 4.0 / size) & (radius < 1.0 / 3.0), power, 0.0)
+    peak = radius.flat[np.argmax(power)]
+    near = (radius > peak / PEAK_SPREAD) & (radius < peak * PEAK_SPREAD)
+    return float((power * radius)[near].sum() / power[near].sum())
+
+
+@pytest.mark.parametrize("zero_padding", [2, 4])
+def test_block_frequencies_are_their_definition(zero_padding):
+    rng = np.random.default_rng(5)
+    rows, cols = np.mgrid[0:64, 0:64]
+    blocks = np.stack([128 + 90 * np.cos(2 * np.pi * (cols * np.cos(angle) + rows * np.sin(angle)) / period)
+                       + rng.normal(0, 20, (64, 64))
+                       for period, angle in zip(rng.uniform(5, 14, 40), rng.uniform(0, np.pi, 40))]).astype(np.float32)
+    radii = _peak_radii(blocks, 64, zero_padding)
+    expected = [_plain_peak_radius(block.astype(float), 64 * zero_padding) for block in blocks]
+    np.testing.assert_allclose(radii, expected, rtol=1e-5)
+
+
+def test_the_summary_period_is_the_fourfold_padded_blocks():
+    # The print's summary reads its blocks padded twofold (cheaper), the per-block figures
+    # fourfold: on a rolled print their median periods agree to a hundredth of a percent.
+    scene = SceneConfig()
+    truth = truth_print(scene, finger_pattern(scene))
+    summary = print_quality(truth.image, truth.mask, pitch_mm=truth.pitch_mm)
+    blocks = block_figures(truth.image, truth.mask, pitch_mm=truth.pitch_mm)
+    assert summary["usable_blocks"] == blocks.usable.sum() > 40
+    assert abs(summary["ridge_period_mm"] / np.median(blocks.period_mm[blocks.usable]) - 1) < 2e-4
 
 def _posed_finger(roll_deg: float, pitch_deg: float):
     """The default finger (15 mm wide, 6 mm high: a section flatter than round) posed on a small grid."""

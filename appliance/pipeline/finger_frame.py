@@ -87,17 +87,18 @@ class Sections:
         """``(h, w)`` float32: the (fractional) section row through every pixel of ``depth``
         (mm; NaN gives NaN), a part of the image from row ``top``."""
         rows = top + np.arange(depth.shape[0], dtype=np.float32)[:, None]
-        coordinate = _section_coordinate(rows, depth, self.pitch_rad, self.image_shape[0], self.pixel_pitch_mm)
-        return (coordinate - self.first_row).astype(np.float32)
+        return _section_coordinate(rows, depth.astype(np.float32, copy=False), self.pitch_rad, self.image_shape[0],
+                                   self.pixel_pitch_mm, less=self.first_row)
 
 
 def _section_coordinate(rows: np.ndarray, depth: np.ndarray, pitch_rad: float, image_height: int,
-                        pixel_pitch_mm: float) -> np.ndarray:
+                        pixel_pitch_mm: float, *, less: float = 0.0) -> np.ndarray:
     """The image row (fractional) whose plane across the finger's axis, at a pitch of 0,
     is the plane through the points at image ``rows`` and ``depth`` (mm): their ``eta``
-    counted in rows like the image's."""
-    return rows * np.cos(pitch_rad) + (image_height - 1) / 2.0 * (1 - np.cos(pitch_rad)) \
-        - np.sin(pitch_rad) * depth / pixel_pitch_mm
+    counted in rows like the image's, less ``less``; in the dtype of ``rows`` and ``depth``."""
+    cos, sin = float(np.cos(pitch_rad)), float(np.sin(pitch_rad))
+    along = rows * cos + ((image_height - 1) / 2.0 * (1 - cos) - less)
+    return along - depth * (sin / pixel_pitch_mm)
 
 
 def _continued_down_columns(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -115,39 +116,38 @@ def _continued_down_columns(values: np.ndarray, valid: np.ndarray) -> np.ndarray
 def sections(depth: np.ndarray, mask: np.ndarray, *, pitch_rad: float, pixel_pitch_mm: float) -> Sections:
     """``depth`` (H, W) mm, NaN off ``mask`` (H, W) bool (not empty), resampled onto planes
     across an axis pitched by ``pitch_rad``, one a pixel pitch apart, over the columns of
-    the finger's box (``Sections``)."""
+    the finger's box (``Sections``).
+
+    Every column is cut on its own: bands of columns run on the pipeline's threads, each
+    giving what it would as part of the whole (``_ColumnPlanes``)."""
     height = mask.shape[0]
     rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     top, bottom, left, right = int(rows_on[0]), int(rows_on[-1]) + 1, int(cols_on[0]), int(cols_on[-1]) + 1
-    inside = np.ascontiguousarray(mask[top:bottom, left:right])
-    length, width = inside.shape
-    filled = _continued_down_columns(depth[top:bottom, left:right].astype(np.float32), inside)
-    # Each column's planes are found along it: the columns are the lines, laid end to end.
-    rows = np.arange(top, bottom, dtype=float)
-    coordinate = _section_coordinate(rows[None, :], filled.T, pitch_rad, height, pixel_pitch_mm)
-    # Along a column the planes' coordinate rises with the row (it falls back only beyond
-    # the silhouette, where the skin turns away by more than 90 degrees less the pitch).
-    coordinate = np.maximum.accumulate(coordinate, axis=1)
-    on = coordinate[inside.T]
-    first_row, last_row = int(np.floor(on.min())), int(np.ceil(on.max()))
-    through = _planes_through_columns(coordinate, np.arange(first_row, last_row + 1, dtype=float)).T.astype(
-        np.float32, order="C")
-    # Planes beyond a column's box are off the finger, and continued as at its edge.
-    on_finger = (through >= 0.0) & (through <= length - 1.0)
-    through = np.clip(through, np.float32(0.0), np.float32(length - 1.0))
-    below = np.minimum(through.astype(np.int32), max(length - 2, 0))
-    fraction = through - below
-    at = below * width + np.arange(width, dtype=np.int32)
-    lower = np.take(filled, at)
-    z = lower + fraction * (np.take(filled, at + width) - lower)
-    on_finger &= np.take(inside, at + np.where(fraction >= 0.5, width, 0))
-    # zeta = cos * z - sin * y, y = ((height - 1) / 2 - row) * pitch
-    zeta = np.float32(np.cos(pitch_rad)) * z + np.float32(np.sin(pitch_rad) * pixel_pitch_mm) * (
-        through + np.float32(top - (height - 1) / 2.0))
+    length, width = bottom - top, right - left
+
+    def band(span: slice) -> _ColumnPlanes:
+        columns = np.s_[top:bottom, left + span.start : left + min(span.stop, width)]
+        return _ColumnPlanes(depth[columns], mask[columns], top=top, first_column=span.start, pitch_rad=pitch_rad,
+                             image_height=height, pixel_pitch_mm=pixel_pitch_mm)
+
+    pieces = parallel.map_pieces(band, parallel.spans(width, least=64))
+    first_row = int(np.floor(min(piece.lowest for piece in pieces)))
+    planes = np.arange(first_row, int(np.ceil(max(piece.highest for piece in pieces))) + 1, dtype=float)
+    # The columns laid end to end a unit apart (the same places for every band of them).
+    spacing = max(piece.longest for piece in pieces) + 1.0
+    zeta = np.empty((planes.size, width), np.float32)
+    on_finger = np.empty((planes.size, width), bool)
+    image_rows = np.empty((planes.size, width), np.float32)
+
+    def cut(piece: _ColumnPlanes) -> None:
+        columns = np.s_[:, piece.first_column : piece.first_column + piece.inside.shape[1]]
+        zeta[columns], on_finger[columns], image_rows[columns] = piece.cut(planes, spacing)
+
+    parallel.map_pieces(cut, pieces)
     return Sections(
         depth=np.where(on_finger, zeta, np.float32(np.nan)),
         mask=on_finger,
-        image_rows=through + np.float32(top),
+        image_rows=image_rows,
         first_row=first_row,
         left=left,
         pitch_rad=float(pitch_rad),
@@ -156,26 +156,68 @@ def sections(depth: np.ndarray, mask: np.ndarray, *, pitch_rad: float, pixel_pit
     )
 
 
-def _planes_through_columns(coordinate: np.ndarray, planes: np.ndarray) -> np.ndarray:
+class _ColumnPlanes:
+    """A band of the finger box's columns (its depth (mm, NaN off the finger) and mask,
+    from image row ``top``), each to be cut by the planes across the finger's axis.
+
+    ``coordinate`` is the planes' coordinate at each of the band's pixels; ``lowest``, ``highest`` its range on the finger and
+    ``longest`` the widest any column spans.
+    """
+
+    def __init__(self, depth: np.ndarray, mask: np.ndarray, *, top: int, first_column: int, pitch_rad: float,
+                 image_height: int, pixel_pitch_mm: float):
+        self.inside = np.ascontiguousarray(mask)
+        self.filled = _continued_down_columns(depth.astype(np.float32), self.inside)
+        self.top, self.first_column = top, first_column
+        self.pitch_rad, self.image_height, self.pixel_pitch_mm = pitch_rad, image_height, pixel_pitch_mm
+        rows = np.arange(top, top + mask.shape[0], dtype=float)
+        coordinate = _section_coordinate(rows[:, None], self.filled, pitch_rad, image_height, pixel_pitch_mm)
+        # Down a column the planes' coordinate rises with the row (it falls back only beyond
+        # the silhouette, where the skin turns away by more than 90 degrees less the pitch).
+        self.coordinate = np.maximum.accumulate(coordinate, axis=0)
+        on = self.coordinate[self.inside]
+        self.lowest, self.highest = (float(on.min()), float(on.max())) if on.size else (np.inf, -np.inf)
+        self.longest = float(np.max(self.coordinate[-1] - self.coordinate[0]))
+
+    def cut(self, planes: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``zeta`` (mm), on the finger, and image row, each ``(planes, columns)``, of the
+        band's columns cut by ``planes`` (their coordinates), the whole box's columns laid
+        ``spacing`` apart."""
+        length, width = self.inside.shape
+        through = _planes_through_columns(self.coordinate.T, planes, first_line=self.first_column, spacing=spacing)
+        through = through.T.astype(np.float32, order="C")
+        # Planes beyond a column's box are off the finger, and continued as at its edge.
+        on_finger = (through >= 0.0) & (through <= length - 1.0)
+        through = np.clip(through, np.float32(0.0), np.float32(length - 1.0))
+        below = np.minimum(through.astype(np.int32), max(length - 2, 0))
+        fraction = through - below
+        at = below * width + np.arange(width, dtype=np.int32)
+        lower = np.take(self.filled, at)
+        z = lower + fraction * (np.take(self.filled, at + width) - lower)
+        on_finger &= np.take(self.inside, at + np.where(fraction >= 0.5, width, 0))
+        # zeta = cos * z - sin * y, y = ((height - 1) / 2 - row) * pitch
+        zeta = np.float32(np.cos(self.pitch_rad)) * z + np.float32(np.sin(self.pitch_rad) * self.pixel_pitch_mm) * (
+            through + np.float32(self.top - (self.image_height - 1) / 2.0))
+        return zeta, on_finger, through + np.float32(self.top)
+
+
+def _planes_through_columns(coordinate: np.ndarray, planes: np.ndarray, *, first_line: int,
+                            spacing: float) -> np.ndarray:
     """``(lines, p)``: where each of ``planes`` (p,) meets each line of ``coordinate``
     (lines, n), rising along every line, as a fractional index into the line; in [-1, 0)
     before a line's first value and in (n - 1, n] past its last.
 
-    One ``np.interp`` over the lines laid end to end, a unit apart (``lines.interp_rows``
-    without its masking: the place between two lines tells which end a plane lies off).
+    One ``np.interp`` over the lines laid end to end, ``spacing`` apart (more than any
+    line spans), numbered from ``first_line``: the places between two lines tell which end
+    a plane lies off, and a line gives the same places whichever lines it is cut with.
     """
     lines, n = coordinate.shape
-    shift = np.arange(lines) * (float(np.max(coordinate[:, -1] - coordinate[:, 0])) + 1.0) - coordinate[:, 0]
-    points = (coordinate + shift[:, None]).ravel()
-    at = planes[None, :] + shift[:, None]
-    places = np.empty(at.shape)
-    index = np.arange(points.size, dtype=float)
-
-    def part(span: slice) -> None:
-        places[span] = np.interp(at[span], points, index, left=-1.0, right=float(points.size))
-
-    parallel.map_pieces(part, parallel.spans(lines, least=64))
-    places -= (np.arange(lines) * n)[:, None]
+    number = np.arange(first_line, first_line + lines)
+    shift = number * spacing - coordinate[:, 0]
+    points = np.add(coordinate, shift[:, None], order="C").ravel()
+    index = np.arange(first_line * n, (first_line + lines) * n, dtype=float)
+    places = np.interp(planes[None, :] + shift[:, None], points, index, left=index[0] - 1.0, right=index[-1] + 1.0)
+    places -= (number * n)[:, None]
     return places
 
 

@@ -36,10 +36,12 @@ class BlockFigures:
 
 # Blocks whose spectra are taken in one batched transform (bounds the batch's memory).
 SPECTRUM_BATCH = 32
-# Blocks are zero-padded this many times over for their spectra: the spectrum's mean radius
-# near its peak (``_peak_radii``) moves by under 0.01 % (median; 0.25 % at most) between
-# two- and eightfold padding, as it does with four.
-ZERO_PADDING = 2
+# Blocks are zero-padded this many times over for their spectra. A block's period (the
+# spectrum's mean radius near its peak, ``_peak_radii``) moves by up to 0.25 % between two-,
+# four- and eightfold padding (under 0.01 % median): per-block figures are read fourfold;
+# the print's summary (``print_quality``, a median over blocks) twofold, four times cheaper.
+ZERO_PADDING = 4
+SUMMARY_ZERO_PADDING = 2
 # The ridges' frequency is the spectrum's mean within this factor of its peak's: wide
 # enough for both lobes of a peak split by a minutia, short of the second harmonic.
 PEAK_SPREAD = 1.5
@@ -54,12 +56,13 @@ def block_figures(
     min_coherence: float = 0.5,
     min_coverage: float = 0.95,
     centres_px: np.ndarray | None = None,
+    zero_padding: int = ZERO_PADDING,
 ) -> BlockFigures:
     """Measure every ``block_px`` square block (half-overlapping) that lies on the finger,
     or the blocks centred on ``centres_px`` ``(B, 2)`` (rows, columns) that do.
 
-    The ridge period comes from the block's Hann-windowed, zero-padded power spectrum
-    near its peak (``_peak_radii``), read to a small fraction of a bin.
+    The ridge period comes from the block's Hann-windowed power spectrum, zero-padded
+    ``zero_padding`` times, near its peak (``_peak_radii``), read to a small fraction of a bin.
     """
     grey = image.astype(np.float32)
     if centres_px is None:
@@ -76,7 +79,8 @@ def block_figures(
     on_mask = _block_sums(cv2.integral(mask.astype(np.uint8)), tops, lefts, block_px)
     tops, lefts = tops[on_mask >= min_coverage * block_px**2], lefts[on_mask >= min_coverage * block_px**2]
     offsets = np.arange(block_px)
-    blocks = grey[(tops[:, None] + offsets)[:, :, None], (lefts[:, None] + offsets)[:, None, :]]  # (B, block_px, block_px)
+    take = np.s_[(tops[:, None] + offsets)[:, :, None], (lefts[:, None] + offsets)[:, None, :]]
+    blocks = grey[take]  # (B, block_px, block_px)
     gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
     # The structure tensor's sums over each block, from integral images of the whole image
@@ -84,10 +88,11 @@ def block_figures(
     sums = cv2.integral(cv2.merge([gx * gx, gy * gy, gx * gy]), sdepth=cv2.CV_64F)
     jxx, jyy, jxy = (_block_sums(sums[..., k], tops, lefts, block_px) for k in range(3))
     coherence = np.hypot(jxx - jyy, 2 * jxy) / np.maximum(jxx + jyy, 1e-12)
-    low, high = _quartiles(blocks.reshape(len(blocks), -1))
+    # The grey levels as they are: an 8-bit print's sort faster than their float copies.
+    low, high = _quartiles(image[take].reshape(len(blocks), -1))
     return BlockFigures(
         centres_px=np.stack([tops, lefts], axis=1).reshape(-1, 2) + block_px // 2,
-        period_mm=pitch_mm / _peak_radii(blocks, block_px),
+        period_mm=pitch_mm / _peak_radii(blocks, block_px, zero_padding),
         coherence=coherence,
         contrast=(high - low) / np.maximum(high + low, 1e-12),
         usable=coherence >= min_coherence,
@@ -112,7 +117,7 @@ def _quartiles(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
-def _peak_radii(blocks: np.ndarray, block_px: int) -> np.ndarray:
+def _peak_radii(blocks: np.ndarray, block_px: int, zero_padding: int) -> np.ndarray:
     """Radial frequency (cycles a pixel) of each block's ridges ``(B,)``: the power-weighted
     mean radius of its spectrum within ``PEAK_SPREAD`` of the peak's.
 
@@ -123,7 +128,7 @@ def _peak_radii(blocks: np.ndarray, block_px: int) -> np.ndarray:
     and which lobe wins flips between two prints of the same skin. Their mean stays on
     the ridges' frequency, and moves smoothly with it.
     """
-    band = _SpectrumBand.of(block_px)
+    band = _SpectrumBand.of(block_px, zero_padding)
     window = np.outer(np.hanning(block_px), np.hanning(block_px)).astype(np.float32)
     radii = np.ones(len(blocks))
 
@@ -158,7 +163,7 @@ class _SpectrumBand:
 
     Ridges closer than 3 pixels or further than a quarter of the block are not ridges:
     only the columns of the half-spectrum below a third of a cycle a pixel are transformed
-    (``columns`` of them, each ``padded`` long: a block zero-padded ``ZERO_PADDING`` times), and of
+    (``columns`` of them, each ``padded`` long: a block zero-padded ``zero_padding`` times), and of
     those only the frequencies between those radii are kept (``places``, flat indices).
     ``weight`` is 1/2 on the first column, whose frequencies the half-spectrum holds with
     their opposites, else 1.
@@ -172,8 +177,8 @@ class _SpectrumBand:
 
     @classmethod
     @functools.cache
-    def of(cls, block_px: int) -> _SpectrumBand:
-        padded = block_px * ZERO_PADDING
+    def of(cls, block_px: int, zero_padding: int) -> _SpectrumBand:
+        padded = block_px * zero_padding
         f_rows = np.fft.fftfreq(padded)
         f_cols = np.fft.rfftfreq(padded)[: int(np.count_nonzero(np.fft.rfftfreq(padded) < 1.0 / 3.0))]
         radius = np.hypot(f_rows[:, None], f_cols[None, :]).ravel()
@@ -185,7 +190,7 @@ class _SpectrumBand:
 
 def print_quality(image: np.ndarray, mask: np.ndarray, *, pitch_mm: float) -> dict[str, float]:
     """JSON-ready summary: median ridge period, contrast, coherence, usable area (mm^2)."""
-    blocks = block_figures(image, mask, pitch_mm=pitch_mm)
+    blocks = block_figures(image, mask, pitch_mm=pitch_mm, zero_padding=SUMMARY_ZERO_PADDING)
     usable = blocks.usable
     block_area_mm2 = (32 * pitch_mm) ** 2  # half-overlapping 64 px blocks tile at 32 px
     if not usable.any():

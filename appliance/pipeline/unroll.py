@@ -20,7 +20,7 @@ import numpy as np
 
 from appliance.camera_frame import pixel_to_mm
 from appliance.pipeline import parallel
-from appliance.pipeline.finger_frame import pitch_of_shaft, roll_of_sections, sections, shaft_lines
+from appliance.pipeline.finger_frame import Sections, pitch_of_shaft, roll_of_sections, sections, shaft_lines
 from appliance.pipeline.lines import interp_rows
 from appliance.pipeline.mask import largest_part
 from appliance.pipeline.ridges import (
@@ -96,8 +96,8 @@ def skin_bands(depth: np.ndarray, mask: np.ndarray, *, factor: int) -> SkinBands
     bands = -(-inside.shape[0] // factor)
 
     def band_sums(array: np.ndarray) -> np.ndarray:
-        short = bands * factor - array.shape[0]  # the last band's rows past the box add nothing
-        return np.pad(array, ((0, short), (0, 0))).reshape(bands, factor, -1).sum(axis=1).astype(np.float64)
+        # The last band ends with the box.
+        return np.add.reduceat(array, np.arange(0, bands * factor, factor), axis=0).astype(np.float64)
 
     count = band_sums(inside.astype(np.float32))
     return SkinBands(
@@ -212,10 +212,12 @@ def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.nd
     lower = np.minimum(index.astype(int), max(count - 2, 0))
     upper = np.minimum(lower + 1, count - 1)
     fraction = index - lower
+    # As flat indices into the grid's lines laid end to end.
+    lower, upper = (places + (np.arange(len(grid)) * count)[:, None] for places in (lower, upper))
 
     def at_samples(on_grid: np.ndarray) -> np.ndarray:
-        below = np.take_along_axis(on_grid, lower, axis=1)
-        return np.where(valid, below + fraction * (np.take_along_axis(on_grid, upper, axis=1) - below), 0.0)
+        below = np.take(on_grid, lower)
+        return np.where(valid, below + fraction * (np.take(on_grid, upper) - below), 0.0)
 
     smoothed, arc = parallel.together(lambda: at_samples(height_value), lambda: at_samples(grid_arc))
     return smoothed, arc
@@ -460,6 +462,29 @@ def print_geometry(
     u_on = u[bands.valid]
     grid_u = np.arange(u_on.min(), u_on.max() + output_pitch_mm, output_pitch_mm)
     grid_v = np.arange(v[rows_on[0]], v[rows_on[-1]] - output_pitch_mm, -output_pitch_mm)
+    # The print's grid in the image, and the image's pixels on the print: independent, so
+    # made at once on the pipeline's threads.
+    (map_cols, map_rows, on_finger, positions), (image_box, image_cols, image_rows) = parallel.together(
+        lambda: _print_to_image(cut, bands, u, v, grid_u, grid_v, mask.shape, pixel_pitch_mm=pixel_pitch_mm),
+        lambda: _image_to_print(cut, bands, u, v, grid_u, grid_v, depth, mask, output_pitch_mm=output_pitch_mm))
+    return PrintGeometry(
+        map_cols=map_cols,
+        map_rows=map_rows,
+        mask=on_finger,
+        image_cols=image_cols,
+        image_rows=image_rows,
+        positions_mm=positions,
+        pitch_mm=output_pitch_mm,
+        image_box=image_box,
+        image_shape=mask.shape,
+    )
+
+
+def _print_to_image(cut: Sections, bands: SkinBands, u: np.ndarray, v: np.ndarray, grid_u: np.ndarray,
+                    grid_v: np.ndarray, image_shape: tuple[int, int], *, pixel_pitch_mm: float):
+    """``print_geometry``'s ``map_cols``, ``map_rows``, ``mask`` and ``positions_mm``: where
+    the print grid ``grid_u`` x ``grid_v`` (mm) lies on the sections ``cut``, given the
+    skin's coordinates ``u`` (on ``bands``) and ``v`` (on the sections' rows)."""
     # v falls monotonically down the sections; np.interp wants it rising.
     source_rows = np.interp(-grid_v, -v, np.arange(len(v)))
     # Every band read at the print's u, then each print row between its two bands.
@@ -478,15 +503,21 @@ def print_geometry(
     on_finger &= reached[lower] & reached[upper]
     map_rows = cv2.remap(cut.image_rows, section_cols, section_rows, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     map_cols = section_cols + np.float32(cut.left)
-
-    x = pixel_to_mm(map_cols, map_rows, mask.shape, pixel_pitch_mm)[0]
+    x = pixel_to_mm(map_cols, map_rows, image_shape, pixel_pitch_mm)[0]
     zeta = cv2.remap(smooth_shape(bands, pixel_pitch_mm=pixel_pitch_mm).astype(np.float32),
                      (section_cols - bands.left).astype(np.float32), bands.band_rows(section_rows).astype(np.float32),
                      cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     positions = np.stack([x, *cut.camera_yz(section_rows, zeta)], axis=-1).astype(np.float32)
+    return map_cols, map_rows, on_finger, positions
 
-    # Back from the image: the bands' u at every sample of their box, v at every section
-    # row, each read at the section through every pixel of the finger's box in the image.
+
+def _image_to_print(cut: Sections, bands: SkinBands, u: np.ndarray, v: np.ndarray, grid_u: np.ndarray,
+                    grid_v: np.ndarray, depth: np.ndarray, mask: np.ndarray, *, output_pitch_mm: float):
+    """``print_geometry``'s ``image_box``, ``image_cols`` and ``image_rows``: the print
+    pixel at every pixel of the finger's box in the image (``depth``, ``mask`` (H, W)).
+
+    The bands' u at every sample of their box, v at every section row, each read at the
+    section through the pixel."""
     box = np.s_[bands.top : min(bands.top + u.shape[0] * bands.factor, cut.mask.shape[0]),
                 bands.left : bands.left + u.shape[1]]
     print_cols = cv2.resize(((u - grid_u[0]) / output_pitch_mm).astype(np.float32),
@@ -495,26 +526,17 @@ def print_geometry(
     rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     image_box = np.s_[int(rows_on[0]) : int(rows_on[-1]) + 1, int(cols_on[0]) : int(cols_on[-1]) + 1]
     inside = mask[image_box]
+    at_rows = cut.rows_of_image(depth[image_box], top=image_box[0].start)
+    at_rows -= np.float32(bands.top)
     # Off the finger the section does not matter (the mask decides): any finite row does.
-    at_rows = np.nan_to_num(cut.rows_of_image(depth[image_box], top=image_box[0].start) - np.float32(bands.top),
-                            copy=False)
+    cv2.patchNaNs(at_rows, 0.0)
     at_cols = np.broadcast_to(np.arange(image_box[1].start, image_box[1].stop, dtype=np.float32)
                               - np.float32(cut.left + bands.left), inside.shape)
     image_cols, image_rows = (
         np.where(inside, cv2.remap(values[: box[0].stop - box[0].start], at_cols, at_rows, cv2.INTER_LINEAR,
                                    borderMode=cv2.BORDER_REPLICATE), np.float32(-1.0))
         for values in (print_cols, print_rows))
-    return PrintGeometry(
-        map_cols=map_cols,
-        map_rows=map_rows,
-        mask=on_finger,
-        image_cols=image_cols,
-        image_rows=image_rows,
-        positions_mm=positions,
-        pitch_mm=output_pitch_mm,
-        image_box=image_box,
-        image_shape=mask.shape,
-    )
+    return image_box, image_cols, image_rows
 
 
 def finger_pitch(depth: np.ndarray, mask: np.ndarray, *, pixel_pitch_mm: float) -> float:
@@ -593,11 +615,14 @@ def rolled_print(
         pitch = pixel_pitch_mm
     geometry = print_geometry(depth, mask, pixel_pitch_mm=pitch)
     box = geometry.image_box
-    finite = np.array(normals[box], dtype=np.float32)  # a copy: NaNs are zeroed in place
+    # The normals and the mask, resampled in one pass: NaNs zeroed (in place, in this copy).
+    finite = np.empty(normals[box].shape[:2] + (4,), np.float32)
+    finite[..., :3], finite[..., 3] = normals[box], mask[box]
     cv2.patchNaNs(finite.reshape(finite.shape[0], -1), 0.0)
-    sampled = geometry.sample(finite, interpolation=cv2.INTER_CUBIC)
+    resampled = geometry.sample(finite, interpolation=cv2.INTER_CUBIC)
+    sampled = resampled[..., :3]
     # Print pixels whose interpolation reached off the finger have no trustworthy normal.
-    whole = geometry.sample(mask[box].astype(np.float32), interpolation=cv2.INTER_CUBIC) > 0.999
+    whole = resampled[..., 3] > 0.999
     length = np.linalg.norm(sampled, axis=-1, keepdims=True)
     sampled = np.where(length > 0.5, sampled / np.maximum(length, 1e-6), 0.0)
     measured = geometry.mask & whole
