@@ -96,8 +96,12 @@ def skin_bands(depth: np.ndarray, mask: np.ndarray, *, factor: int) -> SkinBands
     bands = -(-inside.shape[0] // factor)
 
     def band_sums(array: np.ndarray) -> np.ndarray:
-        # The last band ends with the box.
-        return np.add.reduceat(array, np.arange(0, bands * factor, factor), axis=0).astype(np.float64)
+        whole = array.shape[0] // factor * factor
+        sums = np.empty((bands, array.shape[1]))
+        sums[: whole // factor] = array[:whole].reshape(whole // factor, factor, -1).sum(axis=1)
+        if whole < array.shape[0]:  # the last band ends with the box
+            sums[-1] = array[whole:].sum(axis=0)
+        return sums
 
     count = band_sums(inside.astype(np.float32))
     return SkinBands(
