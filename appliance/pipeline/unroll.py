@@ -184,46 +184,58 @@ def smooth_along_lines(
 def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.ndarray, param_mm: np.ndarray,
                      sigma_mm: float) -> tuple[np.ndarray, np.ndarray]:
     """``smooth_along_lines``' fit in the parameter ``param_mm`` (lines, n), every line with
-    a valid sample: the fitted heights and the fitted curve's arc length at every sample."""
+    a valid sample: the fitted heights and the fitted curve's arc length at every sample.
+
+    Every line is fitted on its own: bands of lines run on the pipeline's threads, on one
+    grid as long as the longest line needs, each giving what it would as part of the whole."""
     first = np.where(valid, param_mm, np.inf).min(axis=1)
     last = np.where(valid, param_mm, -np.inf).max(axis=1)
     count = int(np.ceil(float(np.max(last - first)) / SHAPE_STEP_MM)) + 1
-    grid = first[:, None] + np.arange(count)[None, :] * SHAPE_STEP_MM
-    inside = grid <= last[:, None] + 1e-9
-    weight = inside.astype(np.float32)
+    spacing = float(np.max(last - first)) + 1.0  # the lines laid end to end for interp_rows
     kernels = _local_quadratic_weights(SHAPE_STEP_MM, sigma_mm)
+    smoothed, arc = np.empty(heights.shape), np.empty(heights.shape)
 
     def correlate(values: np.ndarray, kernel: np.ndarray) -> np.ndarray:
         # In float32, a few times faster than float64: arc lengths move by 1e-5 mm in 20.
         return cv2.filter2D(values.astype(np.float32), -1, kernel[None, :].astype(np.float32),
                             borderType=cv2.BORDER_CONSTANT).astype(np.float64)
 
-    def weighted_sums(values: np.ndarray) -> list[np.ndarray]:
-        # Samples past a line's end get no weight; any finite value does there.
-        weighted = weight * np.nan_to_num(interp_rows(grid, param_mm, values, valid))
-        return [correlate(weighted, kernels[k]) for k in range(3)]
+    def fit_lines(lines: slice) -> None:
+        start, on = lines.start, valid[lines]
+        grid = first[lines, None] + np.arange(count)[None, :] * SHAPE_STEP_MM
+        inside = grid <= last[lines, None] + 1e-9
+        weight = inside.astype(np.float32)
 
-    # Eight independent correlations (the two longest pieces first), on the pipeline's threads.
-    height_sums, position_sums, *moments = parallel.together(
-        lambda: weighted_sums(heights), lambda: weighted_sums(positions_mm),
-        *(functools.partial(correlate, weight, kernel) for kernel in kernels))
-    fit = _local_quadratic_fit(moments, sigma_mm)
-    (height_value, height_slope), (_, position_slope) = fit(height_sums), fit(position_sums)
-    speed = np.where(inside, np.hypot(height_slope, position_slope), 0.0)
-    grid_arc = _running_sum((speed[:, 1:] + speed[:, :-1]) / 2) * SHAPE_STEP_MM
-    # Back from the uniform grid to the samples: a fractional index into it.
-    index = np.clip((param_mm - first[:, None]) / SHAPE_STEP_MM, 0.0, count - 1.0)
-    lower = np.minimum(index.astype(int), max(count - 2, 0))
-    upper = np.minimum(lower + 1, count - 1)
-    fraction = index - lower
-    # As flat indices into the grid's lines laid end to end.
-    lower, upper = (places + (np.arange(len(grid)) * count)[:, None] for places in (lower, upper))
+        def weighted_sums(values: np.ndarray) -> list[np.ndarray]:
+            # Samples past a line's end get no weight; any finite value does there.
+            on_grid = interp_rows(grid, param_mm[lines], values[lines], on, first_line=start, spacing=spacing)
+            weighted = weight * np.nan_to_num(on_grid)
+            return [correlate(weighted, kernels[k]) for k in range(3)]
 
-    def at_samples(on_grid: np.ndarray) -> np.ndarray:
-        below = np.take(on_grid, lower)
-        return np.where(valid, below + fraction * (np.take(on_grid, upper) - below), 0.0)
+        # Eight independent correlations (the two longest pieces first), on the pipeline's
+        # threads when this band has them to itself.
+        height_sums, position_sums, *moments = parallel.together(
+            lambda: weighted_sums(heights), lambda: weighted_sums(positions_mm),
+            *(functools.partial(correlate, weight, kernel) for kernel in kernels))
+        fit = _local_quadratic_fit(moments, sigma_mm)
+        (height_value, height_slope), (_, position_slope) = fit(height_sums), fit(position_sums)
+        speed = np.where(inside, np.hypot(height_slope, position_slope), 0.0)
+        grid_arc = _running_sum((speed[:, 1:] + speed[:, :-1]) / 2) * SHAPE_STEP_MM
+        # Back from the uniform grid to the samples: a fractional index into it.
+        index = np.clip((param_mm[lines] - first[lines, None]) / SHAPE_STEP_MM, 0.0, count - 1.0)
+        lower = np.minimum(index.astype(int), max(count - 2, 0))
+        upper = np.minimum(lower + 1, count - 1)
+        fraction = index - lower
+        # As flat indices into the grid's lines laid end to end.
+        lower, upper = (places + (np.arange(len(grid)) * count)[:, None] for places in (lower, upper))
 
-    smoothed, arc = parallel.together(lambda: at_samples(height_value), lambda: at_samples(grid_arc))
+        def at_samples(on_grid: np.ndarray) -> np.ndarray:
+            below = np.take(on_grid, lower)
+            return np.where(on, below + fraction * (np.take(on_grid, upper) - below), 0.0)
+
+        smoothed[lines], arc[lines] = parallel.together(lambda: at_samples(height_value), lambda: at_samples(grid_arc))
+
+    parallel.map_pieces(fit_lines, parallel.spans(len(heights), least=32))
     return smoothed, arc
 
 
@@ -596,6 +608,21 @@ def without_specks(usable: np.ndarray) -> np.ndarray:
     return largest_part(usable, connectivity=8)
 
 
+def _normals_on_print(geometry: PrintGeometry, normals: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The unit ``normals`` (H, W, 3) of the camera's image resampled onto the print
+    (``(h, w, 3)`` float32, 0 off the finger), and ``(h, w)`` bool: print pixels whose
+    interpolation stayed on the ``mask`` (H, W), the rest having no trustworthy normal."""
+    box = geometry.image_box
+    # The normals and the mask, resampled in one pass: NaNs zeroed (in place, in this copy).
+    finite = np.empty(normals[box].shape[:2] + (4,), np.float32)
+    finite[..., :3], finite[..., 3] = normals[box], mask[box]
+    cv2.patchNaNs(finite.reshape(finite.shape[0], -1), 0.0)
+    resampled = geometry.sample(finite, interpolation=cv2.INTER_CUBIC)
+    sampled = resampled[..., :3]
+    length = np.linalg.norm(sampled, axis=-1, keepdims=True)
+    return np.where(length > 0.5, sampled / np.maximum(length, 1e-6), 0.0), resampled[..., 3] > 0.999
+
+
 def rolled_print(
     normals: np.ndarray, depth: np.ndarray, mask: np.ndarray, *, pixel_pitch_mm: float | None
 ) -> RolledPrint:
@@ -618,25 +645,18 @@ def rolled_print(
     else:
         pitch = pixel_pitch_mm
     geometry = print_geometry(depth, mask, pixel_pitch_mm=pitch)
-    box = geometry.image_box
-    # The normals and the mask, resampled in one pass: NaNs zeroed (in place, in this copy).
-    finite = np.empty(normals[box].shape[:2] + (4,), np.float32)
-    finite[..., :3], finite[..., 3] = normals[box], mask[box]
-    cv2.patchNaNs(finite.reshape(finite.shape[0], -1), 0.0)
-    resampled = geometry.sample(finite, interpolation=cv2.INTER_CUBIC)
-    sampled = resampled[..., :3]
-    # Print pixels whose interpolation reached off the finger have no trustworthy normal.
-    whole = resampled[..., 3] > 0.999
-    length = np.linalg.norm(sampled, axis=-1, keepdims=True)
-    sampled = np.where(length > 0.5, sampled / np.maximum(length, 1e-6), 0.0)
+    # Independent (the camera's resolution of the skin is the geometry's alone): at once.
+    (sampled, whole), resolved = parallel.together(
+        lambda: _normals_on_print(geometry, normals, mask),
+        lambda: NOMINAL_RIDGE_PERIOD_MM / geometry.pitch_mm * geometry.image_px_per_print_px()
+        >= MIN_PROJECTED_PERIOD_PX)
     measured = geometry.mask & whole
     along_cols, along_rows = relief_slopes(sampled, geometry.positions_mm, measured, pitch_mm=geometry.pitch_mm)
     relief = integrate_band(along_cols, along_rows, pitch_mm=geometry.pitch_mm, band_mm=RIDGE_BAND_MM)
-    projected_px = NOMINAL_RIDGE_PERIOD_MM / geometry.pitch_mm * geometry.image_px_per_print_px()
-    usable = without_specks(measured & (projected_px >= MIN_PROJECTED_PERIOD_PX))
+    usable = without_specks(measured & resolved)
     image = contact_print(relief, usable, pitch_mm=geometry.pitch_mm)
     ridges = geometry.to_image(image)
-    ridges = np.where(mask, ridges, 255).astype(np.uint8)
+    ridges = np.where(mask, ridges, np.uint8(255))
     if pixel_pitch_mm is None:
         figures = {"made": False, "reason": "no_pixel_pitch",
                    "detail": "the capture has no pixel pitch, so the print's scale is unknown; calibrate the pitch"}
