@@ -80,6 +80,8 @@ def test_block_frequencies_are_their_definition(zero_padding):
     blocks = np.stack([128 + 90 * np.cos(2 * np.pi * (cols * np.cos(angle) + rows * np.sin(angle)) / period)
                        + rng.normal(0, 20, (64, 64))
                        for period, angle in zip(rng.uniform(5, 14, 40), rng.uniform(0, np.pi, 40))]).astype(np.float32)
+    # The last with ridges so close that the spread of its peak runs past the band.
+    blocks[-1] = 128 + 90 * np.cos(2 * np.pi * cols / 3.2)
     radii = _peak_radii(blocks, 64, zero_padding)
     expected = [_plain_peak_radius(block.astype(float), 64 * zero_padding) for block in blocks]
     np.testing.assert_allclose(radii, expected, rtol=1e-5)

@@ -160,8 +160,8 @@ class _ColumnPlanes:
     """A band of the finger box's columns (its depth (mm, NaN off the finger) and mask,
     from image row ``top``), each to be cut by the planes across the finger's axis.
 
-    ``coordinate`` is the planes' coordinate at each of the band's pixels; ``lowest``, ``highest`` its range on the finger and
-    ``longest`` the widest any column spans.
+    ``coordinate`` is the planes' coordinate at each of the band's pixels; ``lowest``,
+    ``highest`` its range on the finger and ``longest`` the widest any column spans.
     """
 
     def __init__(self, depth: np.ndarray, mask: np.ndarray, *, top: int, first_column: int, pitch_rad: float,
@@ -188,17 +188,28 @@ class _ColumnPlanes:
         through = through.T.astype(np.float32, order="C")
         # Planes beyond a column's box are off the finger, and continued as at its edge.
         on_finger = (through >= 0.0) & (through <= length - 1.0)
-        through = np.clip(through, np.float32(0.0), np.float32(length - 1.0))
-        below = np.minimum(through.astype(np.int32), max(length - 2, 0))
-        fraction = through - below
-        at = below * width + np.arange(width, dtype=np.int32)
+        np.clip(through, np.float32(0.0), np.float32(length - 1.0), out=through)
+        # In place from here on: every array is as large as the sections.
+        at = through.astype(np.int32)
+        np.minimum(at, max(length - 2, 0), out=at)
+        fraction = through - at
+        at *= np.int32(width)
+        at += np.arange(width, dtype=np.int32)
         lower = np.take(self.filled, at)
-        z = lower + fraction * (np.take(self.filled, at + width) - lower)
-        on_finger &= np.take(self.inside, at + np.where(fraction >= 0.5, width, 0))
+        z = np.take(self.filled.ravel()[width:], at)  # the row below
+        z -= lower
+        z *= fraction
+        z += lower
+        nearest = np.where(fraction >= 0.5, np.int32(width), np.int32(0))
+        nearest += at
+        on_finger &= np.take(self.inside, nearest)
         # zeta = cos * z - sin * y, y = ((height - 1) / 2 - row) * pitch
-        zeta = np.float32(np.cos(self.pitch_rad)) * z + np.float32(np.sin(self.pitch_rad) * self.pixel_pitch_mm) * (
-            through + np.float32(self.top - (self.image_height - 1) / 2.0))
-        return zeta, on_finger, through + np.float32(self.top)
+        z *= np.float32(np.cos(self.pitch_rad))
+        lower = through + np.float32(self.top - (self.image_height - 1) / 2.0)
+        lower *= np.float32(np.sin(self.pitch_rad) * self.pixel_pitch_mm)
+        z += lower
+        through += np.float32(self.top)
+        return z, on_finger, through
 
 
 def _planes_through_columns(coordinate: np.ndarray, planes: np.ndarray, *, first_line: int,

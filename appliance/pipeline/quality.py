@@ -81,15 +81,19 @@ def block_figures(
     offsets = np.arange(block_px)
     take = np.s_[(tops[:, None] + offsets)[:, :, None], (lefts[:, None] + offsets)[:, None, :]]
     blocks = grey[take]  # (B, block_px, block_px)
-    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
-    # The structure tensor's sums over each block, from integral images of the whole image
-    # (the blocks overlap: fewer products than block by block).
-    sums = cv2.integral(cv2.merge([gx * gx, gy * gy, gx * gy]), sdepth=cv2.CV_64F)
-    jxx, jyy, jxy = (_block_sums(sums[..., k], tops, lefts, block_px) for k in range(3))
-    coherence = np.hypot(jxx - jyy, 2 * jxy) / np.maximum(jxx + jyy, 1e-12)
-    # The grey levels as they are: an 8-bit print's sort faster than their float copies.
-    low, high = _quartiles(image[take].reshape(len(blocks), -1))
+
+    def coherences() -> np.ndarray:
+        gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+        # The structure tensor's sums over each block, from integral images of the whole
+        # image (the blocks overlap: fewer products than block by block).
+        sums = cv2.integral(cv2.merge([gx * gx, gy * gy, gx * gy]), sdepth=cv2.CV_64F)
+        jxx, jyy, jxy = (_block_sums(sums[..., k], tops, lefts, block_px) for k in range(3))
+        return np.hypot(jxx - jyy, 2 * jxy) / np.maximum(jxx + jyy, 1e-12)
+
+    # Independent of each other: at once. The grey levels are sorted as they are (an 8-bit
+    # print's sort faster than their float copies).
+    coherence, (low, high) = parallel.together(coherences, lambda: _quartiles(image[take].reshape(len(blocks), -1)))
     return BlockFigures(
         centres_px=np.stack([tops, lefts], axis=1).reshape(-1, 2) + block_px // 2,
         period_mm=pitch_mm / _peak_radii(blocks, block_px, zero_padding),
@@ -146,6 +150,8 @@ def _peak_radii(blocks: np.ndarray, block_px: int, zero_padding: int) -> np.ndar
         first = np.searchsorted(band.radius, peak / PEAK_SPREAD, side="right")
         stop = np.searchsorted(band.radius, peak * PEAK_SPREAD, side="left")
         runs = (np.stack([first, stop], axis=1) + np.arange(len(batch))[:, None] * spectrum.shape[1]).ravel()
+        if runs[-1] == spectrum.size:  # the last run ends with the band: reduceat's last sum runs to the end
+            runs = runs[:-1]
         power = spectrum * band.weight
         total, moment = (np.add.reduceat(values.ravel(), runs, dtype=np.float64)[::2]
                          for values in (power, power * band.radius))

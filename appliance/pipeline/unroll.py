@@ -103,9 +103,10 @@ def skin_bands(depth: np.ndarray, mask: np.ndarray, *, factor: int) -> SkinBands
             sums[-1] = array[whole:].sum(axis=0)
         return sums
 
-    count = band_sums(inside.astype(np.float32))
+    count, total = parallel.together(lambda: band_sums(inside.astype(np.float32)),
+                                     lambda: band_sums(np.where(inside, depth[box], np.float32(0.0))))
     return SkinBands(
-        depth=band_sums(np.where(inside, depth[box], np.float32(0.0))) / np.maximum(count, 1.0),
+        depth=total / np.maximum(count, 1.0),
         count=count,
         factor=factor,
         top=top,
