@@ -21,7 +21,7 @@ import numpy as np
 from appliance.camera_frame import pixel_to_mm
 from appliance.pipeline import parallel
 from appliance.pipeline.finger_frame import Sections, pitch_of_shaft, roll_of_sections, sections, shaft_lines
-from appliance.pipeline.lines import interp_rows
+from appliance.pipeline.lines import RowInterpolator, interp_rows
 from appliance.pipeline.mask import largest_part
 from appliance.pipeline.ridges import (
     MIN_PROJECTED_PERIOD_PX,
@@ -207,10 +207,11 @@ def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.nd
         inside = grid <= last[lines, None] + 1e-9
         weight = inside.astype(np.float32)
 
+        on_grid = RowInterpolator(grid, param_mm[lines], on, first_line=start, spacing=spacing)
+
         def weighted_sums(values: np.ndarray) -> list[np.ndarray]:
             # Samples past a line's end get no weight; any finite value does there.
-            on_grid = interp_rows(grid, param_mm[lines], values[lines], on, first_line=start, spacing=spacing)
-            weighted = weight * np.nan_to_num(on_grid)
+            weighted = weight * np.nan_to_num(on_grid(values[lines]))
             return [correlate(weighted, kernels[k]) for k in range(3)]
 
         # Eight independent correlations (the two longest pieces first), on the pipeline's
