@@ -18,7 +18,7 @@ from pathlib import Path
 from appliance.commands.options import parse_led_list, progress_printer, read_capture_argument
 from appliance.interchange import nbis_engine
 from appliance.permanent import exit_at_once, is_own_process, permanent
-from appliance.storage.atomic import atomic_folder
+from appliance.storage.atomic import atomic_folder, sync_files
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -64,8 +64,11 @@ def run(args: argparse.Namespace, config_loader) -> int:
         clock = time.perf_counter()
         assessing = worker.submit(timed, background_s, "quality", assess, result, data, config.quality)
         with atomic_folder(args.out) as folder:
-            write_result_folder(folder, data, result, settings,
-                                quality=lambda: timed(steps_s, "quality", assessing.result))
+            def quality() -> dict:
+                sync_files(folder)  # the files' data reach the disk while NFIQ 2 scores the print
+                return timed(steps_s, "quality", assessing.result)
+
+            write_result_folder(folder, data, result, settings, quality=quality)
         steps_s["write"] = time.perf_counter() - clock - steps_s["quality"]
     report = {"out": str(args.out), "timings_s": result.timings_s, "command_s": steps_s,
               "background_s": background_s, **result.figures, "quality": assessing.result()}

@@ -34,12 +34,22 @@ def _fsync_file(path: Path) -> None:
 SYNC_THREADS = 4
 
 
-def _fsync_tree(root: Path) -> None:
+def sync_files(root: Path) -> None:
+    """fsync every file under ``root``, at once: their data are on the disk when it returns.
+
+    ``atomic_folder`` does it before it publishes a folder; a writer that waits for
+    something else before its last file can call it meanwhile, and the final sync then
+    finds those files clean.
+    """
     from concurrent.futures import ThreadPoolExecutor  # only whole folders need it
 
-    files = [path for path in sorted(root.rglob("*")) if path.is_file()]
+    files = [path for path in sorted(Path(root).rglob("*")) if path.is_file()]
     with ThreadPoolExecutor(max_workers=SYNC_THREADS) as pool:
         list(pool.map(_fsync_file, files))  # the first error, once every sync has ended
+
+
+def _fsync_tree(root: Path) -> None:
+    sync_files(root)
     _fsync_folder(root)
 
 
