@@ -1,8 +1,18 @@
-"""The finger mask's largest region keeps its holes filled and its bays open."""
+"""The finger mask's largest region keeps its holes filled and its bays open; the
+segmentation's scale is numpy's percentile."""
 
 import numpy as np
+import pytest
 
-from appliance.pipeline.mask import largest_component
+from appliance.pipeline.mask import largest_component, percentile
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.uint16])
+@pytest.mark.parametrize("size", [1, 2, 7, 1001])
+def test_percentile_is_numpys(dtype, size):
+    values = (np.random.default_rng(size).random(size) * 1000).astype(dtype)
+    for q in (0.0, 0.5, 50.0, 73.1, 99.5, 100.0):
+        assert percentile(values, q) == pytest.approx(float(np.percentile(values, q)), rel=1e-6), (q, size, dtype)
 
 
 def test_largest_region_with_holes_filled_and_bays_left_open():

@@ -57,6 +57,19 @@ def deepest_point(region: np.ndarray, *, step: int = 4) -> tuple[tuple[int, int]
     return (x * step, y * step), step * radius
 
 
+def percentile(values: np.ndarray, q: float) -> float:
+    """``np.percentile(values, q)`` (linear interpolation, in double precision) from one
+    partial sort: numpy's own sorts about both neighbouring ranks at once, four times
+    slower at 1.3 MP."""
+    flat = values.ravel()
+    position = q / 100.0 * (flat.size - 1)
+    below = int(np.floor(position))
+    ordered = np.partition(flat, below)[below:]
+    low = float(ordered[0])
+    high = float(ordered[1:].min()) if ordered.size > 1 else low
+    return low + (high - low) * (position - below)
+
+
 def class_levels(histogram: np.ndarray, threshold: float) -> tuple[float, float]:
     """Median grey levels at and below ``threshold`` and above it, of a 256-bin ``histogram``."""
     cumulative = np.cumsum(histogram)
@@ -118,7 +131,7 @@ def segment_finger(
     brightness = np.asarray(brightest, dtype=np.float32)
     if brightness.ndim != 2:
         raise ValueError(f"segment_finger takes one (H, W) image of the brightest values, not {brightness.shape}")
-    top = float(np.percentile(brightness[::2, ::2], 99.5))  # a quarter of the pixels fixes the scale
+    top = percentile(brightness[::2, ::2], 99.5)  # a quarter of the pixels fixes the scale
     if top <= 0:
         raise FingerNotDetected("the frames are dark: no finger in view")
     scaled = cv2.convertScaleAbs(brightness, alpha=255.0 / top)  # rounded, saturating at 255
@@ -139,7 +152,7 @@ def segment_finger(
         # make holes: what it removes touches the background outside).
         region = flooded_from(cv2.erode(region, kernel), seed)
     mask = region > 0
-    if mask.sum() < min_area_fraction * mask.size:
+    if np.count_nonzero(mask) < min_area_fraction * mask.size:
         raise FingerNotDetected(
             f"no finger detected: the brightest region covers {100 * mask.mean():.1f} % of the image"
         )
