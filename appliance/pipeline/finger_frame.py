@@ -26,6 +26,7 @@ import dataclasses
 import numpy as np
 
 from appliance.pipeline import parallel
+from appliance.pipeline.lines import RowInterpolator
 
 # The shaft (where the finger is close to a cylinder) starts this many half-widths of the
 # finger below its tip: a fingertip's cap is about a half-width long.
@@ -51,7 +52,7 @@ class Sections:
 
     Attributes
     ----------
-    depth : (h, w) float32
+    depth : (h, w) float64
         ``zeta`` (mm) of the surface at each sample, NaN off the finger.
     mask : (h, w) bool
     image_rows : (h, w) float32
@@ -96,9 +97,10 @@ def _section_coordinate(rows: np.ndarray, depth: np.ndarray, pitch_rad: float, i
     """The image row (fractional) whose plane across the finger's axis, at a pitch of 0,
     is the plane through the points at image ``rows`` and ``depth`` (mm): their ``eta``
     counted in rows like the image's, less ``less``; in the dtype of ``rows`` and ``depth``."""
-    cos, sin = float(np.cos(pitch_rad)), float(np.sin(pitch_rad))
+    kind = np.result_type(rows, depth).type
+    cos, sin = kind(np.cos(pitch_rad)), kind(np.sin(pitch_rad))
     along = rows * cos + ((image_height - 1) / 2.0 * (1 - cos) - less)
-    return along - depth * (sin / pixel_pitch_mm)
+    return along - sin * depth / pixel_pitch_mm
 
 
 def _continued_down_columns(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -133,9 +135,9 @@ def sections(depth: np.ndarray, mask: np.ndarray, *, pitch_rad: float, pixel_pit
     pieces = parallel.map_pieces(band, parallel.spans(width, least=64))
     first_row = int(np.floor(min(piece.lowest for piece in pieces)))
     planes = np.arange(first_row, int(np.ceil(max(piece.highest for piece in pieces))) + 1, dtype=float)
-    # The columns laid end to end a unit apart (the same places for every band of them).
+    # The columns laid end to end, a unit apart (the same places for every band of them).
     spacing = max(piece.longest for piece in pieces) + 1.0
-    zeta = np.empty((planes.size, width), np.float32)
+    zeta = np.empty((planes.size, width))
     on_finger = np.empty((planes.size, width), bool)
     image_rows = np.empty((planes.size, width), np.float32)
 
@@ -184,52 +186,30 @@ class _ColumnPlanes:
         band's columns cut by ``planes`` (their coordinates), the whole box's columns laid
         ``spacing`` apart."""
         length, width = self.inside.shape
-        through = _planes_through_columns(self.coordinate.T, planes, first_line=self.first_column, spacing=spacing)
-        through = through.T.astype(np.float32, order="C")
+        # Each column's planes found along it (a column to a line), as image rows, rounded to
+        # float32; NaN beyond the column's box.
+        rows = np.broadcast_to(np.arange(self.top, self.top + length, dtype=float), (width, length))
+        through = RowInterpolator(np.broadcast_to(planes, (width, planes.size)), self.coordinate.T,
+                                  first_line=self.first_column, spacing=spacing)(rows).T.astype(np.float32, order="C")
         # Planes beyond a column's box are off the finger, and continued as at its edge.
-        on_finger = (through >= 0.0) & (through <= length - 1.0)
-        np.clip(through, np.float32(0.0), np.float32(length - 1.0), out=through)
-        # In place from here on: every array is as large as the sections.
+        on_finger = np.isfinite(through)
+        through = np.where(on_finger, through - np.float32(self.top),
+                           np.where(planes[:, None] < self.coordinate[0], np.float32(0.0), np.float32(length - 1)))
         at = through.astype(np.int32)
         np.minimum(at, max(length - 2, 0), out=at)
-        fraction = through - at
+        fraction = through - at  # float64: so is the depth on the planes
         at *= np.int32(width)
         at += np.arange(width, dtype=np.int32)
         lower = np.take(self.filled, at)
-        z = np.take(self.filled.ravel()[width:], at)  # the row below
-        z -= lower
-        z *= fraction
-        z += lower
+        z = lower + fraction * (np.take(self.filled.ravel()[width:], at) - lower)  # the row below
         nearest = np.where(fraction >= 0.5, np.int32(width), np.int32(0))
         nearest += at
         on_finger &= np.take(self.inside, nearest)
         # zeta = cos * z - sin * y, y = ((height - 1) / 2 - row) * pitch
-        z *= np.float32(np.cos(self.pitch_rad))
-        lower = through + np.float32(self.top - (self.image_height - 1) / 2.0)
-        lower *= np.float32(np.sin(self.pitch_rad) * self.pixel_pitch_mm)
-        z += lower
+        zeta = np.float32(np.cos(self.pitch_rad)) * z + np.float32(np.sin(self.pitch_rad) * self.pixel_pitch_mm) * (
+            through + np.float32(self.top - (self.image_height - 1) / 2.0))
         through += np.float32(self.top)
-        return z, on_finger, through
-
-
-def _planes_through_columns(coordinate: np.ndarray, planes: np.ndarray, *, first_line: int,
-                            spacing: float) -> np.ndarray:
-    """``(lines, p)``: where each of ``planes`` (p,) meets each line of ``coordinate``
-    (lines, n), rising along every line, as a fractional index into the line; in [-1, 0)
-    before a line's first value and in (n - 1, n] past its last.
-
-    One ``np.interp`` over the lines laid end to end, ``spacing`` apart (more than any
-    line spans), numbered from ``first_line``: the places between two lines tell which end
-    a plane lies off, and a line gives the same places whichever lines it is cut with.
-    """
-    lines, n = coordinate.shape
-    number = np.arange(first_line, first_line + lines)
-    shift = number * spacing - coordinate[:, 0]
-    points = np.add(coordinate, shift[:, None], order="C").ravel()
-    index = np.arange(first_line * n, (first_line + lines) * n, dtype=float)
-    places = np.interp(planes[None, :] + shift[:, None], points, index, left=index[0] - 1.0, right=index[-1] + 1.0)
-    places -= (number * n)[:, None]
-    return places
+        return zeta, on_finger, through
 
 
 def shaft_lines(valid: np.ndarray, *, line_mm: float, pixel_pitch_mm: float) -> np.ndarray:
