@@ -37,14 +37,16 @@ class RowInterpolator:
         if spacing is None:
             spacing = float(np.max(high - low)) + 1.0
         shift = np.arange(first_line, first_line + x.shape[0]) * spacing - low
-        shifted = x + shift[:, None]
+        shifted = np.add(x, shift[:, None], order="C")  # rows end to end: ravelled without a copy
         self._valid = valid
         self._points = shifted.ravel() if valid is None else shifted[valid]
         self._at = queries + shift[:, None]
-        self._outside = (queries < low[:, None]) | (queries > high[:, None])
+        # (rows, q) bool: the queries outside their row's range.
+        self.outside = (queries < low[:, None]) | (queries > high[:, None])
 
-    def __call__(self, y: np.ndarray) -> np.ndarray:
-        """``y`` (shaped as ``x``) at the queries, NaN outside a row's range."""
+    def __call__(self, y: np.ndarray, *, outside: float | None = np.nan) -> np.ndarray:
+        """``y`` (shaped as ``x``) at the queries, ``outside`` outside a row's range (None:
+        whatever the rows laid end to end give there, for a caller that fills those itself)."""
         values_at = np.ravel(y) if self._valid is None else y[self._valid]
         values = np.empty(self._at.shape, dtype=np.result_type(values_at, np.float64))
 
@@ -53,4 +55,4 @@ class RowInterpolator:
             values[part] = np.interp(self._at[part], self._points, values_at)
 
         parallel.map_pieces(rows, parallel.spans(len(self._at), least=64))
-        return np.where(self._outside, np.nan, values)
+        return values if outside is None else np.where(self.outside, outside, values)
