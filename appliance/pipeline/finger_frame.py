@@ -192,11 +192,10 @@ class _ColumnPlanes:
         planes_through = RowInterpolator(np.broadcast_to(planes, (width, planes.size)), self.coordinate.T,
                                          first_line=self.first_column, spacing=spacing)
         through = planes_through(rows, outside=None).T.astype(np.float32, order="C")
-        through -= np.float32(self.top)
         # Planes beyond a column's box are off the finger, and continued as at its edge.
-        beyond = planes_through.outside.T
-        on_finger = ~beyond
-        through[beyond] = np.where(planes[:, None] < self.coordinate[0], np.float32(0.0), np.float32(length - 1))[beyond]
+        on_finger = ~np.ascontiguousarray(planes_through.outside.T)
+        through = np.where(on_finger, through - np.float32(self.top),
+                           np.where(planes[:, None] < self.coordinate[0], np.float32(0.0), np.float32(length - 1)))
         at = through.astype(np.int32)
         np.minimum(at, max(length - 2, 0), out=at)
         fraction = through - at  # float64: so is the depth on the planes
