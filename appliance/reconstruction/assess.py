@@ -24,13 +24,16 @@ def limits_of(quality: QualityConfig) -> Limits:
 
 def print_figures(result: Reconstruction, data: CaptureData, limits: Limits) -> PrintFigures:
     """The figures the verdict rests on, from the pipeline's output and the capture's checks."""
+    has_print = result.fingerprint is not None
+    # NFIQ 2 first: the longest of them, and NIST's library lets go of the GIL, which the
+    # writer of the results folder wants meanwhile.
+    nfiq2 = nbis_engine.nfiq2(result.fingerprint) if has_print else nbis_engine.Nfiq2(
+        score=None, reason="no print: the capture has no pixel pitch", attempted=False)
     finger_pixels = max(int(result.mask.sum()), 1)
     few_leds = int((result.lights_used[result.mask] < limits.min_leds_per_pixel).sum())
     motion = (data.metadata.get("acceptance") or {}).get("changed_fraction")
-    has_print = result.fingerprint is not None
     return PrintFigures(
-        nfiq2=nbis_engine.nfiq2(result.fingerprint) if has_print else nbis_engine.Nfiq2(
-            score=None, reason="no print: the capture has no pixel pitch", attempted=False),
+        nfiq2=nfiq2,
         usable_area_mm2=result.figures.get("print", {}).get("usable_area_mm2", 0.0) if has_print else None,
         unsolved_fraction=result.figures["unsolved_pixels"] / finger_pixels,
         few_leds_fraction=few_leds / finger_pixels,
