@@ -7,7 +7,7 @@ from appliance.config import SceneConfig
 from appliance.pipeline.finger_frame import roll_of_sections, sections, shaft_lines
 from appliance.pipeline.quality import PEAK_SPREAD, _peak_radii, _quartiles, block_figures, print_quality
 from appliance.pipeline.lines import interp_rows
-from appliance.pipeline.unroll import SKIN_BAND_MM, finger_pitch, skin_bands, smooth_along_lines
+from appliance.pipeline.unroll import SKIN_BAND_MM, SkinBands, _centre_line, finger_pitch, skin_bands, smooth_along_lines
 from appliance.simulation.finger import finger_pattern, make_finger, truth_print
 
 POSED_SHAPE, POSED_PITCH = (240, 320), 0.064
@@ -163,3 +163,15 @@ def test_a_round_section_has_no_roll_to_tell():
     heights = np.sqrt(36.0 - across**2)
     rows = np.repeat(heights[None, :], 12, axis=0)
     assert roll_of_sections(rows, np.ones(rows.shape, bool), across, np.ones(12, bool)) == 0.0
+
+
+def test_a_band_whose_slopes_give_no_crossing_leaves_the_centre_line_finite():
+    # Found by search: the band's last rising and first falling samples (by count) have the
+    # same slope, so there is no crossing between them to interpolate to. At 5 MP one such
+    # band made the centre line NaN and the print failed.
+    heights = np.array([[-2.0, -3.0, -3.0, -3.0, -3.0, -5.0, -7.0, -9.0, -11.0, -10.0, -10.0, -9.0]])
+    valid = np.ones_like(heights, dtype=bool)
+    bands = SkinBands(depth=heights, count=valid.astype(float), factor=1, top=0, left=0)
+    with np.errstate(divide="raise", invalid="raise"):
+        centre = _centre_line(heights, valid, bands, 0.0, valid, pixel_pitch_mm=1.0)
+    assert np.isfinite(centre).all()

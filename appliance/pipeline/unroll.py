@@ -361,8 +361,10 @@ def _centre_line(heights: np.ndarray, valid: np.ndarray, bands: SkinBands, roll_
     last_up = np.argmax(inner & (rank == (rising - 1)[:, None]), axis=1)
     first_down = np.argmax(inner & (rank == rising[:, None]), axis=1)
     lines = np.arange(valid.shape[0])
-    crosses = (rising > 0) & (rising < inner.sum(axis=1)) & (first_down > last_up)
     s_up, s_down = slope[lines, last_up], slope[lines, first_down]
+    # Two equal slopes give no crossing to interpolate to (a 5 MP capture's centre line was
+    # NaN from one such band, and the print failed).
+    crosses = (rising > 0) & (rising < inner.sum(axis=1)) & (first_down > last_up) & (s_up != s_down)
     at = last_up + (first_down - last_up) * s_up / np.where(crosses, s_up - s_down, 1.0)
     height_at = heights[lines, last_up] + (heights[lines, first_down] - heights[lines, last_up]) * (
         (at - last_up) / np.maximum(first_down - last_up, 1))
