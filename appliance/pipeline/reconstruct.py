@@ -33,15 +33,6 @@ from appliance.pipeline.ridges import PPI_500_MM, masked_blur
 from appliance.pipeline.unroll import rolled_print
 
 COARSE_PITCH_MM = 0.16
-# The full-resolution integration stops once an iteration moves no pixel by more than
-# this (with depth in mm; integrate's default, a quarter of a pixel pitch, serves depth in
-# pixels and the near-light alternation on its coarse grid, whose depth sets the lights'
-# directions). Measured against a sparse direct solve in double precision at 1.3 MP
-# (0.02 mm pixels; bench scenes lambertian / near), that stop leaves every pixel within
-# 8 um and 0.28 / 0.08 um RMS after 4 iterations, where a quarter pitch took 5 / 6 for
-# 3.9 / 1.0 um and 0.12 / 0.07 um RMS. The depth is some 13 um RMS off the true surface
-# anyway, and the print takes from it only the finger's shape, smoothed over 0.25 mm.
-FINAL_DEPTH_TOLERANCE_MM = 0.02
 
 
 @dataclasses.dataclass(frozen=True)
@@ -525,8 +516,7 @@ def _reconstruct(
     clock = time.perf_counter()
     # Under near lights the coarse depth is a start close to the answer.
     depth = integrate_normals(normals, mask, pixel_pitch=pitch, method=settings.integration, initial=smooth_depth,
-                              level="mean" if heights is not None else "median",
-                              depth_tolerance=None if pixel_pitch_mm is None else FINAL_DEPTH_TOLERANCE_MM)
+                              level="mean" if heights is not None else "median")
     # The constant: that of the near-light depth where there is one, else the nominal
     # height (in mm, so only where depth is in mm; depth in pixels keeps median zero).
     if heights is not None:
