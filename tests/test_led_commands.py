@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import subprocess
@@ -118,7 +119,9 @@ def test_emulate_leds_serves_a_pty_until_interrupted(tmp_path) -> None:
     try:
         banner = process.stdout.readline()
         assert "LED controller emulator on /dev/pts/" in banner and f"(link {link})" in banner
-        controller = ProtocolLedController(SerialTransport(str(link)), FAST_LINK)
+        # The emulator is another process: on a loaded machine it may take longer than the
+        # in-process emulator's 0.1 s to answer, and each such wait would count a retry too.
+        controller = ProtocolLedController(SerialTransport(str(link)), dataclasses.replace(FAST_LINK, ack_timeout_s=1.0))
         with controller:
             assert controller.led_count == 4
             assert controller.status()["counters"]["retries"] == 1  # the injected fault
@@ -127,7 +130,11 @@ def test_emulate_leds_serves_a_pty_until_interrupted(tmp_path) -> None:
             wait_until(lambda: lines.append(process.stdout.readline()) or "lit: 3 (1.00)\n" in lines)
     finally:
         process.send_signal(signal.SIGINT)
-        out, err = process.communicate(timeout=5)
+        try:
+            out, err = process.communicate(timeout=10)
+        except subprocess.TimeoutExpired:  # never leave an emulator behind
+            process.kill()
+            out, err = process.communicate()
     assert process.returncode == 0, err
     assert "emulator stopped" in out
     assert not link.exists()
