@@ -68,19 +68,16 @@ class PixelSolution:
     valid : (K, N) bool, the values the solution used.
     solved : (N,) bool, at least ``MIN_LIGHTS`` values and a well-conditioned system.
     residual : (N,) float, RMS of (measured - predicted) over the used values.
-    albedo : (N,) float, ``rho``, the scaled normals' lengths (worked out from them when
-        not given: the solve gives them, made while each block is in cache).
+    known_albedo : (N,) float, optional: ``rho``, the scaled normals' lengths, when the
+        solve has them already (it makes them while each block is in cache); ``albedo``
+        works them out otherwise, once, when first read.
     """
 
     scaled_normals: np.ndarray
     valid: np.ndarray
     solved: np.ndarray
     residual: np.ndarray
-    albedo: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        if self.albedo is None:
-            object.__setattr__(self, "albedo", _lengths(self.scaled_normals))
+    known_albedo: np.ndarray | None = None
 
     @classmethod
     def concatenate(cls, parts: list["PixelSolution"]) -> "PixelSolution":
@@ -90,6 +87,12 @@ class PixelSolution:
                    np.concatenate([part.solved for part in parts]),
                    np.concatenate([part.residual for part in parts]),
                    np.concatenate([part.albedo for part in parts]))
+
+    # Worked out once, when first read (the plain baseline's timing never reads it), frozen
+    # as the fields are.
+    @functools.cached_property
+    def albedo(self) -> np.ndarray:
+        return _lengths(self.scaled_normals) if self.known_albedo is None else self.known_albedo
 
     @property
     def normals(self) -> np.ndarray:
@@ -453,7 +456,7 @@ def solve_lambertian(
 
     # Each block writes only its own pixels: the blocks run on the pipeline's threads.
     parallel.map_pieces(solve_block, range(0, pixels, BLOCK_PIXELS))
-    return PixelSolution(scaled, valid, solved, residual, albedo)
+    return PixelSolution(scaled, valid, solved, residual, known_albedo=albedo)
 
 
 def _solve_block(values: np.ndarray, saturated: np.ndarray, dark_floor: np.ndarray, directions: np.ndarray,
