@@ -198,7 +198,7 @@ def make_samples(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, ma
                  x: np.ndarray | None, y: np.ndarray | None, *, noise_scale: float = 1.0) -> Samples:
     """The ``mask``'s pixels of the ``(K, H, W)`` stacks and ``(H, W)`` images (``x``, ``y``
     in mm, None where the lights are distant)."""
-    return _samples(on_mask_columns(lit, mask), on_mask_columns(saturated, mask), ambient, mask, x, y,
+    return _samples(on_mask_columns(lit, mask), on_mask_columns(saturated, mask), ambient[mask], mask, x, y,
                     noise_scale=noise_scale)
 
 
@@ -206,17 +206,19 @@ def masked_samples(frames: np.ndarray, gains: np.ndarray | None, ambient: np.nda
                    saturation_level: float, x: np.ndarray | None, y: np.ndarray | None) -> Samples:
     """``make_samples`` of ``frame_signals``, made from the raw frames' masked pixels alone
     (the whole frames' signals are never made)."""
+    ambient_on_mask = ambient[mask]
     lit, saturated = frame_signals(on_mask_columns(frames, mask), None if gains is None else on_mask_columns(gains, mask),
-                                   ambient[mask], saturation_level)
-    return _samples(lit, saturated, ambient, mask, x, y)
+                                   ambient_on_mask, saturation_level)
+    return _samples(lit, saturated, ambient_on_mask, mask, x, y)
 
 
-def _samples(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, mask: np.ndarray,
+def _samples(lit: np.ndarray, saturated: np.ndarray, ambient_on_mask: np.ndarray, mask: np.ndarray,
              x: np.ndarray | None, y: np.ndarray | None, *, noise_scale: float = 1.0) -> Samples:
-    """``Samples`` of the masked ``(K, N)`` values, with the floor and places of the ``mask``'s pixels."""
+    """``Samples`` of the masked ``(K, N)`` values and the ambient's ``(N,)``, with the
+    places of the ``mask``'s pixels."""
     # Three standard deviations of the ambient frame's noise (raw units); averaging
     # ``noise_scale**2`` pixels divides it by ``noise_scale``.
-    dark_floor = (3.0 * ambient_noise_dn(ambient[mask]) / noise_scale).astype(np.float32)
+    dark_floor = (3.0 * ambient_noise_dn(ambient_on_mask) / noise_scale).astype(np.float32)
     places = [None if grid is None else grid[mask] for grid in (x, y)]
     return Samples(lit, saturated, dark_floor, *places)
 
