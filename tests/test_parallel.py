@@ -11,7 +11,7 @@ import pytest
 
 from appliance.config import AppConfig
 from appliance.hardware.simulated import SimulatedWorld
-from appliance.pipeline import lambertian, parallel
+from appliance.pipeline import fft, lambertian, parallel
 from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct
 from appliance.reconstruction.inputs import rig_lights
 from tests.conftest import SMALL_RIG
@@ -101,3 +101,21 @@ def test_the_reconstruction_is_the_same_bit_for_bit_on_one_thread_and_on_two(lig
             assert np.array_equal(first, second, equal_nan=first.dtype.kind == "f"), field.name
         else:
             assert first == second, field.name
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_the_transforms_use_the_reconstructions_threads(threads, monkeypatch):
+    """``pipeline.threads`` bounds the FFTs too: an integrator who keeps a core for the
+    camera and the web server (threads: 1) gets no transform on a second one."""
+    config = AppConfig(**SMALL_RIG)
+    world = SimulatedWorld.from_config(config)
+    ambient, frames = world.render_sequence()
+    workers_asked = []
+    for name in ("dctn", "idctn", "rfft2", "irfft2"):
+        transform = getattr(fft, name)
+        monkeypatch.setattr(fft, name, lambda *args, _transform=transform, **kwargs: (
+            workers_asked.append(kwargs.get("workers")), _transform(*args, **kwargs))[1])
+    reconstruct(frames, rig_lights(config, list(range(1, len(world.leds) + 1))), bit_depth=world.bit_depth,
+                ambient=ambient, pixel_pitch_mm=config.rig.pixel_pitch_mm,
+                settings=ReconstructionSettings(threads=threads))
+    assert workers_asked and set(workers_asked) == {threads}

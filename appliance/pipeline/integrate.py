@@ -11,18 +11,18 @@ bounding rectangle with the discrete cosine transform. That rectangle's Laplacia
 identity by a low-rank boundary term and CG converges in a handful of iterations, each
 costing two FFT-sized transforms: no multigrid hierarchy to build. Everything works on
 images of that rectangle: ``L`` is applied as a stencil (no sparse matrix is assembled),
-and the transforms run on ``FFT_WORKERS`` threads. It stops once an iteration moves no
-pixel's depth by more than ``depth_tolerance``, and starts from a guess when the caller
-has one (the near-light alternation's coarse depth). ``"preview"`` stops after three
-iterations (micrometres off); ``"multigrid"`` (pyamg) and ``"direct"`` (sparse LU) are
-the textbook references and assemble the sparse matrix.
+and the transforms run on as many threads as the pipeline's other work
+(``pipeline.threads``). It stops once an iteration moves no pixel's depth by more than
+``depth_tolerance``, and starts from a guess when the caller has one (the near-light
+alternation's coarse depth). ``"preview"`` stops after three iterations (micrometres
+off); ``"multigrid"`` (pyamg) and ``"direct"`` (sparse LU) are the textbook references
+and assemble the sparse matrix.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import os
 
 import numpy as np
 
@@ -33,9 +33,6 @@ from appliance.pipeline import parallel
 
 # Slopes are clamped at about 84 degrees: beyond that n_z is noise and p, q explode.
 MAX_SLOPE = 10.0
-# The DCTs are the only multi-threaded step; the worker process runs niced, so the web
-# server and the camera thread still come first.
-FFT_WORKERS = min(2, os.cpu_count() or 1)
 # Default stopping rule: no pixel's depth moved by more than this fraction of the pixel
 # pitch in the last iteration (5 um at 0.02 mm, an eighth of a ridge's height). Measured
 # against a sparse direct solve in double precision at 1.3 MP, that stop leaves every
@@ -196,9 +193,9 @@ class RectanglePoisson:
         self.inverse_eigen[0, 0] = 0.0
 
     def apply(self, residual: np.ndarray) -> np.ndarray:
-        spectrum = sfft.dctn(residual, type=2, norm="ortho", workers=FFT_WORKERS)
+        spectrum = sfft.dctn(residual, type=2, norm="ortho", workers=parallel.thread_count())
         spectrum *= self.inverse_eigen
-        solved = sfft.idctn(spectrum, type=2, norm="ortho", workers=FFT_WORKERS, overwrite_x=True)
+        solved = sfft.idctn(spectrum, type=2, norm="ortho", workers=parallel.thread_count(), overwrite_x=True)
         np.multiply(solved, self.grid.mask, out=solved)
         return solved
 

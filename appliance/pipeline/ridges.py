@@ -17,7 +17,6 @@ import cv2
 import numpy as np
 
 from appliance.pipeline import fft, parallel
-from appliance.pipeline.integrate import FFT_WORKERS
 
 PPI_500_MM = 25.4 / 500.0
 
@@ -143,9 +142,9 @@ def integrate_band(
     k_sq = k_row**2 + k_col**2
     k_sq[0, 0] = 1.0
     # Both slopes in one batched transform, as float32.
-    spectra = fft.rfft2(np.stack([along_cols, along_rows]).astype(np.float32), s=padded, workers=FFT_WORKERS)
+    spectra = fft.rfft2(np.stack([along_cols, along_rows]).astype(np.float32), s=padded, workers=parallel.thread_count())
     transfer = -1j * _band(np.sqrt(k_sq) / np.float32(2 * np.pi), band_mm) / k_sq
-    relief = fft.irfft2((spectra[0] * k_col + spectra[1] * k_row) * transfer, s=padded, workers=FFT_WORKERS)
+    relief = fft.irfft2((spectra[0] * k_col + spectra[1] * k_row) * transfer, s=padded, workers=parallel.thread_count())
     return relief[:rows, :cols].astype(np.float32)
 
 

@@ -1,8 +1,9 @@
 """Enrolment records: one small JSON file each under ``<store>/enrolments/``, written atomically.
 
 Encrypted like every stored capture when the store has a key (the record names its
-subject). Ids have the captures' form (UTC time, then 32 random bits), so their age is
-read from the id, and retention removes them after the captures' ``max_age_hours``.
+subject). Ids have the captures' form (UTC time, then its millisecond and random bits),
+so their age is read from the id, and retention removes them after the captures'
+``max_age_hours``.
 """
 
 from __future__ import annotations

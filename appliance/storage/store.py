@@ -43,10 +43,19 @@ RECORD_FILE = "job.json"
 PENDING_FOLDER = "pending-jobs"
 
 
+# The id's 32 bits after the second: its millisecond, then random bits.
+MILLISECOND_BITS = 10
+RANDOM_BITS = 32 - MILLISECOND_BITS
+
+
 def new_capture_id(now: dt.datetime | None = None) -> str:
-    """A sortable, unguessable id: UTC time then 32 random bits."""
+    """A sortable, unguessable id: the UTC second, then 32 bits that start with the
+    millisecond (captures listed newest first stay in order within a second: with 32
+    random bits, two captures of one second were listed in either order) and end with
+    22 random bits."""
     now = now or dt.datetime.now(dt.timezone.utc)
-    return f"{now:%Y%m%dT%H%M%S}Z-{secrets.token_hex(4)}"
+    tail = (now.microsecond // 1000) << RANDOM_BITS | secrets.randbits(RANDOM_BITS)
+    return f"{now:%Y%m%dT%H%M%S}Z-{tail:08x}"
 
 
 def check_capture_id(capture_id: str) -> str:

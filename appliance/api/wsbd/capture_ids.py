@@ -8,7 +8,7 @@ and retention or a deletion over REST removes it for WS-BD too. Layout (RFC 9562
     YYYYMMDD-HHMM-8SSf-8000-0000rrrrrrrr
 
 with the capture's UTC date and time in decimal digits, ``f`` the format's code (one hex
-digit) and ``rrrrrrrr`` the store id's random part.
+digit) and ``rrrrrrrr`` the store id's last 8 hex digits (its millisecond and random bits).
 """
 
 from __future__ import annotations
