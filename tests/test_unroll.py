@@ -121,6 +121,18 @@ def test_the_pose_is_found_from_the_surface_alone(roll_deg, pitch_deg):
     assert abs(np.degrees(roll) - roll_deg) < 0.3
 
 
+def test_either_result_of_the_smoothing_alone_is_the_same_as_both():
+    _, surface = _posed_finger(8.0, 4.0)
+    depth = np.where(surface.mask, surface.height_mm, np.nan)
+    positions = np.broadcast_to(np.arange(depth.shape[1]) * POSED_PITCH, depth.shape)
+    both = smooth_along_lines(depth, surface.mask, positions_mm=positions, step_mm=POSED_PITCH)
+    heights = smooth_along_lines(depth, surface.mask, positions_mm=positions, step_mm=POSED_PITCH, with_arc=False)
+    arc = smooth_along_lines(depth, surface.mask, positions_mm=positions, step_mm=POSED_PITCH, with_heights=False)
+    assert heights[1] is None and arc[0] is None
+    assert np.array_equal(heights[0], both[0]) and np.array_equal(arc[1], both[1])
+    assert np.ptp(both[1][surface.mask]) > 10.0  # arc lengths of a finger's width: something was fitted
+
+
 def test_each_section_is_a_plane_across_the_pitched_axis():
     _, surface = _posed_finger(5.0, 4.0)
     depth = np.where(surface.mask, surface.height_mm, np.nan)

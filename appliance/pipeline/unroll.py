@@ -137,8 +137,9 @@ def _local_quadratic_weights(step_mm: float, sigma_mm: float) -> list[np.ndarray
 
 def smooth_along_lines(
     heights: np.ndarray, valid: np.ndarray, *, positions_mm: np.ndarray, step_mm: float,
-    line_step_mm: float | None = None, sigma_mm: float = SHAPE_SMOOTHING_MM,
-) -> tuple[np.ndarray, np.ndarray]:
+    line_step_mm: float | None = None, sigma_mm: float = SHAPE_SMOOTHING_MM, with_heights: bool = True,
+    with_arc: bool = True,
+) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Each line (axis 1) of a height field smoothed over ``sigma_mm`` of its own arc length,
     and the arc length of the smoothed line.
 
@@ -159,16 +160,19 @@ def smooth_along_lines(
     step_mm, line_step_mm : float
         The samples' typical spacing (their grid's pitch) along and (default the same)
         between the lines, for the first blur.
+    with_heights, with_arc : bool
+        Which of the two results to work out (the other is None): each costs a third of
+        the fit that the other does not need.
 
     Returns
     -------
-    smoothed : (lines, n) float64
+    smoothed : (lines, n) float64 or None
         Fitted height at every valid sample (0 elsewhere).
-    arc_mm : (lines, n) float64
+    arc_mm : (lines, n) float64 or None
         Arc length of the fitted line from its first valid sample (0 off ``valid``).
     """
     heights = np.where(valid, np.nan_to_num(heights), 0.0).astype(float)
-    smoothed, arc = np.zeros(heights.shape), np.zeros(heights.shape)
+    smoothed, arc = (np.zeros(heights.shape) if wanted else None for wanted in (with_heights, with_arc))
     has = np.flatnonzero(valid.any(axis=1))
     if has.size == 0:
         return smoothed, arc
@@ -178,14 +182,20 @@ def smooth_along_lines(
                           border=cv2.BORDER_CONSTANT).astype(float)[has]
     heights, valid, positions_mm = heights[has], valid[has], positions_mm[has]
     param_mm = _chord_lengths(blurred, valid, positions_mm)
-    smoothed[has], arc[has] = _fit_along_lines(heights, valid, positions_mm, param_mm, sigma_mm)
+    fitted, fitted_arc = _fit_along_lines(heights, valid, positions_mm, param_mm, sigma_mm, with_heights=with_heights,
+                                          with_arc=with_arc)
+    for whole, part in ((smoothed, fitted), (arc, fitted_arc)):
+        if whole is not None:
+            whole[has] = part
     return smoothed, arc
 
 
 def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.ndarray, param_mm: np.ndarray,
-                     sigma_mm: float) -> tuple[np.ndarray, np.ndarray]:
+                     sigma_mm: float, *, with_heights: bool,
+                     with_arc: bool) -> tuple[np.ndarray | None, np.ndarray | None]:
     """``smooth_along_lines``' fit in the parameter ``param_mm`` (lines, n), every line with
-    a valid sample: the fitted heights and the fitted curve's arc length at every sample.
+    a valid sample: the fitted heights and the fitted curve's arc length at every sample
+    (each only if asked for, else None).
 
     Every line is fitted on its own: bands of lines run on the pipeline's threads, on one
     grid as long as the longest line needs, each giving what it would as part of the whole."""
@@ -194,7 +204,7 @@ def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.nd
     count = int(np.ceil(float(np.max(last - first)) / SHAPE_STEP_MM)) + 1
     spacing = float(np.max(last - first)) + 1.0  # the lines laid end to end for interp_rows
     kernels = _local_quadratic_weights(SHAPE_STEP_MM, sigma_mm)
-    smoothed, arc = np.empty(heights.shape), np.empty(heights.shape)
+    smoothed, arc = (np.empty(heights.shape) if wanted else None for wanted in (with_heights, with_arc))
 
     def correlate(values: np.ndarray, kernel: np.ndarray) -> np.ndarray:
         # In float32, a few times faster than float64: arc lengths move by 1e-5 mm in 20.
@@ -214,15 +224,14 @@ def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.nd
             weighted = weight * np.nan_to_num(on_grid(values[lines]))
             return [correlate(weighted, kernels[k]) for k in range(3)]
 
-        # Eight independent correlations (the two longest pieces first), on the pipeline's
-        # threads when this band has them to itself.
-        height_sums, position_sums, *moments = parallel.together(
-            lambda: weighted_sums(heights), lambda: weighted_sums(positions_mm),
+        # Independent correlations (the longest pieces first; the positions' only for the
+        # arc), on the pipeline's threads when this band has them to itself.
+        height_sums, *moments = parallel.together(
+            lambda: weighted_sums(heights), *([lambda: weighted_sums(positions_mm)] if with_arc else []),
             *(functools.partial(correlate, weight, kernel) for kernel in kernels))
-        fit = _local_quadratic_fit(moments, sigma_mm)
-        (height_value, height_slope), (_, position_slope) = fit(height_sums), fit(position_sums)
-        speed = np.where(inside, np.hypot(height_slope, position_slope), 0.0)
-        grid_arc = _running_sum((speed[:, 1:] + speed[:, :-1]) / 2) * SHAPE_STEP_MM
+        if with_arc:
+            position_sums = moments.pop(0)
+        fit = _QuadraticFit(moments, sigma_mm)
         # Back from the uniform grid to the samples: a fractional index into it.
         index = np.clip((param_mm[lines] - first[lines, None]) / SHAPE_STEP_MM, 0.0, count - 1.0)
         lower = np.minimum(index.astype(int), max(count - 2, 0))
@@ -235,33 +244,51 @@ def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.nd
             below = np.take(on_grid, lower)
             return np.where(on, below + fraction * (np.take(on_grid, upper) - below), 0.0)
 
-        smoothed[lines], arc[lines] = parallel.together(lambda: at_samples(height_value), lambda: at_samples(grid_arc))
+        def arc_at_samples() -> np.ndarray:
+            speed = np.where(inside, np.hypot(fit.slope(height_sums), fit.slope(position_sums)), 0.0)
+            return at_samples(_running_sum((speed[:, 1:] + speed[:, :-1]) / 2) * SHAPE_STEP_MM)
+
+        results = parallel.together(*([lambda: at_samples(fit.value(height_sums))] if with_heights else []),
+                                    *([arc_at_samples] if with_arc else []))
+        for whole, wanted in ((smoothed, with_heights), (arc, with_arc)):
+            if wanted:
+                whole[lines] = results.pop(0)
 
     parallel.map_pieces(fit_lines, parallel.spans(len(heights), least=32))
     return smoothed, arc
 
 
-def _local_quadratic_fit(moments: list[np.ndarray], sigma_mm: float):
-    """The weighted quadratic fit's value and slope at every sample, as a function of the
-    fitted values' weighted sums.
+class _QuadraticFit:
+    """The weighted quadratic fit's value and slope at every sample, from the fitted
+    values' weighted sums.
 
-    ``moments[k]`` is the sum of ``w x^k`` (k = 0..4); the returned function takes the sums
-    of ``w x^k y`` (k = 0..2), all of one shape, and returns ``(value, slope)``. The normal
-    equations' matrix is the symmetric Hankel matrix of the moments; it is solved in closed
-    form by its adjugate (``symmetric_adjugate``, formed once for every fit of the same
-    samples), which agrees with ``np.linalg.solve`` to rounding.
+    ``moments[k]`` is the sum of ``w x^k`` (k = 0..4); ``value`` and ``slope`` take the
+    sums of ``w x^k y`` (k = 0..2), all of one shape. The normal equations' matrix is the
+    symmetric Hankel matrix of the moments; it is solved in closed form by its adjugate
+    (``symmetric_adjugate``, formed once for every fit of the same samples), which agrees
+    with ``np.linalg.solve`` to rounding. Each of its entries is divided by the determinant
+    when a fit first needs it (the value needs three, the slope three, one in common).
     """
-    m0, m1, m2, m3, m4 = moments
-    # A touch of damping keeps the fit defined where a line has only a few samples.
-    *cofactors, _, determinant = symmetric_adjugate(
-        m0 + 1e-12, m1, m2, m2 + 1e-4 * sigma_mm**2 * m0 + 1e-12, m3, m4 + 1e-4 * sigma_mm**4 * m0 + 1e-12)
-    co_a, co_b, co_c, co_d, co_e = (c / determinant for c in cofactors)
 
-    def value_and_slope(weighted_values: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    def __init__(self, moments: list[np.ndarray], sigma_mm: float):
+        m0, m1, m2, m3, m4 = moments
+        # A touch of damping keeps the fit defined where a line has only a few samples.
+        *self._cofactors, _, self._determinant = symmetric_adjugate(
+            m0 + 1e-12, m1, m2, m2 + 1e-4 * sigma_mm**2 * m0 + 1e-12, m3, m4 + 1e-4 * sigma_mm**4 * m0 + 1e-12)
+        self._scaled: dict[int, np.ndarray] = {}
+
+    def _entry(self, k: int) -> np.ndarray:
+        if k not in self._scaled:
+            self._scaled[k] = self._cofactors[k] / self._determinant
+        return self._scaled[k]
+
+    def value(self, weighted_values: list[np.ndarray]) -> np.ndarray:
         r0, r1, r2 = weighted_values
-        return co_a * r0 + co_b * r1 + co_c * r2, co_b * r0 + co_d * r1 + co_e * r2
+        return self._entry(0) * r0 + self._entry(1) * r1 + self._entry(2) * r2
 
-    return value_and_slope
+    def slope(self, weighted_values: list[np.ndarray]) -> np.ndarray:
+        r0, r1, r2 = weighted_values
+        return self._entry(1) * r0 + self._entry(3) * r1 + self._entry(4) * r2
 
 
 def _monotone(arc_mm: np.ndarray, valid: np.ndarray, positions_mm: np.ndarray) -> np.ndarray:
@@ -328,14 +355,16 @@ def skin_coordinates(
     half = int(np.ceil(4 * SHAPE_SMOOTHING_MM / pixel_pitch_mm))
     strip = np.s_[:, max(int(np.floor(centre_cols.min())) - half, 0) : int(np.ceil(centre_cols.max())) + half + 1]
     strip_positions = np.broadcast_to(np.arange(mask.shape[1])[strip[1]] * pixel_pitch_mm, mask[strip].shape)
-    across = smooth_along_lines(depth[strip], mask[strip], positions_mm=strip_positions, step_mm=pixel_pitch_mm)[0]
+    across = smooth_along_lines(depth[strip], mask[strip], positions_mm=strip_positions, step_mm=pixel_pitch_mm,
+                                with_arc=False)[0]
     picked = _at_columns(across, centre_cols - strip[1].start)
     on = mask[np.arange(rows.size), np.clip(np.rint(centre_cols).astype(int), 0, mask.shape[1] - 1)]
     # The centre line lies in the plane of the axis and the rolled pad's direction, where
     # its height above the axis is the section height over cos(roll).
     line = (picked / np.cos(roll))[::-1][None, :]
     up = rows[None, :] * pixel_pitch_mm
-    v = _monotone(smooth_along_lines(line, on[::-1][None, :], positions_mm=up, step_mm=pixel_pitch_mm)[1],
+    v = _monotone(smooth_along_lines(line, on[::-1][None, :], positions_mm=up, step_mm=pixel_pitch_mm,
+                                     with_heights=False)[1],
                   on[::-1][None, :], up)[0, ::-1]
     return u, v
 
