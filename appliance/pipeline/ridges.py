@@ -106,11 +106,11 @@ def relief_slopes(
     smooth = [along_rows[1] * along_cols[2] - along_rows[2] * along_cols[1],
               along_rows[2] * along_cols[0] - along_rows[0] * along_cols[2],
               along_rows[0] * along_cols[1] - along_rows[1] * along_cols[0]]
-    length = np.maximum(_length(smooth), np.float32(1e-12)) * np.where(smooth[2] < 0, np.float32(-1), np.float32(1))
+    length = np.maximum(vector_length(smooth), np.float32(1e-12)) * np.where(smooth[2] < 0, np.float32(-1), np.float32(1))
     height = np.maximum(_dot(normal, smooth) / length, np.float32(1e-3))
 
     def slope_along(tangent: list[np.ndarray]) -> np.ndarray:
-        slope = -_dot(normal, tangent) / (np.maximum(_length(tangent), np.float32(1e-12)) * height)
+        slope = -_dot(normal, tangent) / (np.maximum(vector_length(tangent), np.float32(1e-12)) * height)
         slope = np.where(mask, np.clip(slope, -MAX_RELIEF_SLOPE, MAX_RELIEF_SLOPE), np.float32(0.0))
         slope -= masked_blur(slope, mask, SLOPE_DETREND_MM / pitch_mm)
         return np.where(mask, slope, np.float32(0.0)).astype(np.float32)
@@ -124,7 +124,8 @@ def _dot(a: list[np.ndarray], b: list[np.ndarray]) -> np.ndarray:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _length(a: list[np.ndarray]) -> np.ndarray:
+def vector_length(a: list[np.ndarray]) -> np.ndarray:
+    """Length of vectors given as their three components (arrays of one shape)."""
     return np.sqrt(_dot(a, a))
 
 

@@ -34,6 +34,7 @@ from appliance.pipeline.ridges import (
     integrate_band,
     masked_blur,
     relief_slopes,
+    vector_length,
 )
 from appliance.pipeline.symmetric3 import symmetric_adjugate
 
@@ -465,7 +466,7 @@ class PrintGeometry:
         sampled = cv2.remap(image, map_cols, map_rows, interpolation, borderMode=cv2.BORDER_CONSTANT,
                             borderValue=fill)
         keep = self.mask if sampled.ndim == 2 else self.mask[..., None]
-        return np.where(keep, sampled, fill).astype(image.dtype)
+        return np.where(keep, sampled, fill).astype(image.dtype, copy=False)
 
     def to_image(self, print_image: np.ndarray, *, fill: float = 255) -> np.ndarray:
         """A print-grid array ``(h, w)`` drawn back onto the camera's image grid, ``fill``
@@ -646,13 +647,13 @@ def _normals_on_print(geometry: PrintGeometry, normals: np.ndarray, mask: np.nda
     (``(h, w, 3)`` float32, 0 off the finger), and ``(h, w)`` bool: print pixels whose
     interpolation stayed on the ``mask`` (H, W), the rest having no trustworthy normal."""
     box = geometry.image_box
-    # The normals and the mask, resampled in one pass: NaNs zeroed (in place, in this copy).
-    finite = np.empty(normals[box].shape[:2] + (4,), np.float32)
-    finite[..., :3], finite[..., 3] = normals[box], mask[box]
+    # The normals and the mask, resampled in one pass: NaNs zeroed (in place, in this copy,
+    # which OpenCV interleaves three times faster than numpy's strided copies).
+    finite = cv2.merge([normals[box].astype(np.float32, copy=False), mask[box].astype(np.float32)])
     cv2.patchNaNs(finite.reshape(finite.shape[0], -1), 0.0)
     resampled = geometry.sample(finite, interpolation=cv2.INTER_CUBIC)
     sampled = resampled[..., :3]
-    length = np.linalg.norm(sampled, axis=-1, keepdims=True)
+    length = vector_length([sampled[..., k] for k in range(3)])[..., None]
     return np.where(length > 0.5, sampled / np.maximum(length, 1e-6), 0.0), resampled[..., 3] > 0.999
 
 
