@@ -8,7 +8,7 @@ import pytest
 from appliance.camera_frame import pixel_grid_mm
 from appliance.config import AppConfig
 from appliance.hardware.simulated import SimulatedWorld
-from appliance.pipeline.reconstruct import brightest_signal, frame_signals, make_samples, masked_samples
+from appliance.pipeline.reconstruct import block_mean, brightest_signal, frame_signals, make_samples, masked_samples
 from tests.conftest import SMALL_RIG
 
 BIT_DEPTH = 10
@@ -41,3 +41,20 @@ def test_an_empty_mask_gives_no_samples(capture):
     frames, ambient, mask = capture
     samples = masked_samples(frames, None, ambient, np.zeros_like(mask), 1000.0, None, None)
     assert samples.lit.shape == (len(frames), 0) and samples.saturated.shape == (len(frames), 0)
+
+
+@pytest.mark.parametrize("factor", [3, 4, 8])
+def test_block_means_are_numpys_means_of_each_block(capture, factor):
+    """The coarse grid's block means: exact for the frames' integer-valued signal (so the
+    near-light start is what numpy's mean gives), within rounding for other values."""
+    frames, ambient, _ = capture
+    lit, _ = frame_signals(frames, None, ambient, 2**BIT_DEPTH)
+    count, rows, cols = lit.shape
+    whole = lit[:, : rows // factor * factor, : cols // factor * factor]
+    blocks = whole.reshape(count, rows // factor, factor, cols // factor, factor)
+    assert np.array_equal(block_mean(lit, factor), blocks.mean(axis=(-3, -1)))
+    x, _ = pixel_grid_mm((rows, cols), 0.04)
+    expected = x[: rows // factor * factor, : cols // factor * factor].reshape(
+        rows // factor, factor, cols // factor, factor).mean(axis=(-3, -1))
+    assert block_mean(x, factor).dtype == np.float64
+    np.testing.assert_allclose(block_mean(x, factor), expected, rtol=1e-14, atol=1e-14)

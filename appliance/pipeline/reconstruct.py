@@ -370,11 +370,18 @@ def fit_depth_offset(samples: Samples, lights: LightSet, shape_heights: np.ndarr
 
 
 def block_mean(images: np.ndarray, factor: int) -> np.ndarray:
-    """Mean over ``factor x factor`` blocks of the last two axes (remainders dropped)."""
+    """Mean over ``factor x factor`` blocks of the last two axes (remainders dropped), in
+    the images' float dtype.
+
+    Each block's rows are added first, then its columns: the rows' sums run along whole
+    image rows, four times faster than numpy's mean over the two block axes at once (27 ->
+    7 ms for seven 1.3 MP frames). Integer-valued images (frames less an ambient frame,
+    masks) give the same means in any order; other values may differ in the last bit.
+    """
     *lead, rows, cols = images.shape
     rows, cols = rows // factor * factor, cols // factor * factor
-    cropped = images[..., :rows, :cols]
-    return cropped.reshape(*lead, rows // factor, factor, cols // factor, factor).mean(axis=(-3, -1))
+    blocks = images[..., :rows, :cols].reshape(*lead, rows // factor, factor, cols // factor, factor)
+    return blocks.sum(axis=-3).sum(axis=-1) / (factor * factor)
 
 
 def coarse_depth(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, mask: np.ndarray,
