@@ -106,7 +106,8 @@ def relief_slopes(
     smooth = [along_rows[1] * along_cols[2] - along_rows[2] * along_cols[1],
               along_rows[2] * along_cols[0] - along_rows[0] * along_cols[2],
               along_rows[0] * along_cols[1] - along_rows[1] * along_cols[0]]
-    length = np.maximum(vector_length(smooth), np.float32(1e-12)) * np.where(smooth[2] < 0, np.float32(-1), np.float32(1))
+    length = np.maximum(vector_length(smooth), np.float32(1e-12))
+    length *= np.where(smooth[2] < 0, np.float32(-1), np.float32(1))
     height = np.maximum(_dot(normal, smooth) / length, np.float32(1e-3))
 
     def slope_along(tangent: list[np.ndarray]) -> np.ndarray:
@@ -143,9 +144,10 @@ def integrate_band(
     k_sq = k_row**2 + k_col**2
     k_sq[0, 0] = 1.0
     # Both slopes in one batched transform, as float32.
-    spectra = fft.rfft2(np.stack([along_cols, along_rows]).astype(np.float32), s=padded, workers=parallel.thread_count())
+    workers = parallel.thread_count()
+    spectra = fft.rfft2(np.stack([along_cols, along_rows]).astype(np.float32), s=padded, workers=workers)
     transfer = -1j * _band(np.sqrt(k_sq) / np.float32(2 * np.pi), band_mm) / k_sq
-    relief = fft.irfft2((spectra[0] * k_col + spectra[1] * k_row) * transfer, s=padded, workers=parallel.thread_count())
+    relief = fft.irfft2((spectra[0] * k_col + spectra[1] * k_row) * transfer, s=padded, workers=workers)
     return relief[:rows, :cols].astype(np.float32)
 
 

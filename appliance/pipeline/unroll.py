@@ -227,12 +227,11 @@ def _fit_along_lines(heights: np.ndarray, valid: np.ndarray, positions_mm: np.nd
 
         # Independent correlations (the longest pieces first; the positions' only for the
         # arc), on the pipeline's threads when this band has them to itself.
-        height_sums, *moments = parallel.together(
+        height_sums, *others = parallel.together(
             lambda: weighted_sums(heights), *([lambda: weighted_sums(positions_mm)] if with_arc else []),
             *(functools.partial(correlate, weight, kernel) for kernel in kernels))
-        if with_arc:
-            position_sums = moments.pop(0)
-        fit = _QuadraticFit(moments, sigma_mm)
+        position_sums = others[0] if with_arc else None
+        fit = _QuadraticFit(others[-len(kernels):], sigma_mm)
         # Back from the uniform grid to the samples: a fractional index into it.
         index = np.clip((param_mm[lines] - first[lines, None]) / SHAPE_STEP_MM, 0.0, count - 1.0)
         lower = np.minimum(index.astype(int), max(count - 2, 0))
