@@ -118,4 +118,5 @@ def test_the_transforms_use_the_reconstructions_threads(threads, monkeypatch):
     reconstruct(frames, rig_lights(config, list(range(1, len(world.leds) + 1))), bit_depth=world.bit_depth,
                 ambient=ambient, pixel_pitch_mm=config.rig.pixel_pitch_mm,
                 settings=ReconstructionSettings(threads=threads))
-    assert workers_asked and set(workers_asked) == {threads}
+    # A transform inside a piece of pooled work (a large mask's coarse start) takes one.
+    assert workers_asked and max(workers_asked) == threads and set(workers_asked) <= {1, threads}

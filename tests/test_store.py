@@ -3,6 +3,7 @@
 import datetime as dt
 import errno
 import os
+import secrets
 
 import pytest
 
@@ -35,13 +36,17 @@ def test_save_then_read(tmp_path):
     assert store.usage()["bytes"] > 1000
 
 
-def test_ids_of_one_second_sort_by_their_millisecond():
+def test_ids_of_one_second_sort_by_their_millisecond(monkeypatch):
     second = dt.datetime(2026, 12, 16, 19, 30, 5, tzinfo=dt.timezone.utc)
     ids = [new_capture_id(second.replace(microsecond=ms * 1000)) for ms in (0, 1, 17, 500, 998, 999) for _ in range(20)]
     assert all(check_capture_id(capture_id) == capture_id for capture_id in ids)
     by_millisecond = [ids[k : k + 20] for k in range(0, len(ids), 20)]
     assert all(max(earlier) < min(later) for earlier, later in zip(by_millisecond, by_millisecond[1:]))
-    assert len(set(ids)) == len(ids)  # the random bits still tell apart captures of one millisecond
+    # The millisecond in the top 10 of the 32 bits, the random bits below it.
+    monkeypatch.setattr(secrets, "randbits", lambda bits: (1 << bits) - 1)
+    assert new_capture_id(second.replace(microsecond=999_999)) == "20261216T193005Z-f9ffffff"
+    monkeypatch.setattr(secrets, "randbits", lambda bits: 5)
+    assert new_capture_id(second.replace(microsecond=1_500)) == "20261216T193005Z-00400005"
 
 
 def test_leftovers_of_interrupted_writes_are_removed_and_reported(tmp_path):

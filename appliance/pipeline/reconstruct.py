@@ -375,8 +375,9 @@ def block_mean(images: np.ndarray, factor: int) -> np.ndarray:
 
     Each block's rows are added first, then its columns: the rows' sums run along whole
     image rows, four times faster than numpy's mean over the two block axes at once (27 ->
-    7 ms for seven 1.3 MP frames). Integer-valued images (frames less an ambient frame,
-    masks) give the same means in any order; other values may differ in the last bit.
+    7 ms for seven 1.3 MP frames). Integer-valued images (frames less an ambient frame
+    without gain maps, masks) give numpy's means exactly, their sums being exact in any
+    order; other values (flat-fielded signals, positions in mm) may differ in the last bit.
     """
     *lead, rows, cols = images.shape
     rows, cols = rows // factor * factor, cols // factor * factor
