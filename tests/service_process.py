@@ -17,6 +17,11 @@ import httpx
 from tests.conftest import subprocess_env
 
 
+# What the daemon logs when its port is taken (appliance.commands.serve).
+PORT_IN_USE = "the port is in use"
+PORT_ATTEMPTS = 3
+
+
 def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
@@ -48,13 +53,23 @@ class Daemon:
         return "".join(self._lines)
 
     def wait_healthy(self, timeout_s: float = 30.0) -> None:
+        """Until this daemon says it has bound its port and ``/healthz`` answers.
+
+        The port is free when ``free_port`` picks it, not necessarily when the daemon binds
+        it: a daemon of another test session can take it in between, and its ``/healthz``
+        would pass for this one's (the likely cause of a fuzzing run, under other sessions'
+        suites, that found "its" daemon open without keys).
+        Only this process's own "serving on http://HOST:PORT with LEDs ..." line tells the
+        two apart.
+        """
         deadline = time.monotonic() + timeout_s
         while True:
             if self.process.poll() is not None:
                 self._reader.join(2)
                 raise RuntimeError(f"service exited with {self.process.returncode}: {self.output}")
             try:
-                if httpx.get(self.base + "/healthz", timeout=1.0).status_code == 200:
+                bound = f":{self.port} with LEDs" in self.output
+                if bound and httpx.get(self.base + "/healthz", timeout=1.0).status_code == 200:
                     return
             except httpx.TransportError:
                 pass
@@ -85,10 +100,20 @@ class Daemon:
 def running_daemon(
     config_path: Path, *, env: dict[str, str] | None = None, timeout_s: float = 30.0, port: int | None = None
 ) -> Iterator[Daemon]:
-    """Start the daemon (on ``port``, else a free one), wait until ``/healthz`` answers, yield it, stop it."""
-    daemon = Daemon(config_path, env=env, port=port)
+    """Start the daemon (on ``port``, else a free one), wait until ``/healthz`` answers, yield it, stop it.
+
+    A free port that another process takes before the daemon binds it gets the daemon's
+    exit 2 ("the port is in use"): then it starts again on another."""
+    for attempt in range(PORT_ATTEMPTS):
+        daemon = Daemon(config_path, env=env, port=port)
+        try:
+            daemon.wait_healthy(timeout_s)
+            break
+        except RuntimeError:
+            daemon.stop()
+            if port is not None or PORT_IN_USE not in daemon.output or attempt == PORT_ATTEMPTS - 1:
+                raise
     try:
-        daemon.wait_healthy(timeout_s)
         yield daemon
     finally:
         daemon.stop()

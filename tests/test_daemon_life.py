@@ -16,6 +16,7 @@ import yaml
 
 from appliance.api.server import ApplianceServer
 from appliance.service.sd_notify import Notifier
+from tests import service_process
 from tests.service_process import Daemon, running_daemon, wait_for_job
 
 
@@ -173,3 +174,34 @@ def test_kill_9_during_a_store_write_then_restart(write_config, tmp_path):
             assert client.get(f"/v1/captures/{item['id']}/depth").status_code == (409 if item in interrupted else 200)
         assert client.get(f"/v1/captures/{earlier['id']}/depth").content == earlier_depth
     assert "removed 1 leftovers of interrupted writes" in restarted.output
+
+
+def test_a_taken_port_is_never_mistaken_for_the_daemon(write_config, monkeypatch):
+    """Another server that takes the daemon's port first answers /healthz 200 too: the
+    daemon exits 2 ("the port is in use") and the tests' helper starts it again on another
+    port instead of handing the test the stranger."""
+    stranger = uvicorn.Server(uvicorn.Config(_healthy_app, host="127.0.0.1", port=0, log_config=None))
+    thread = threading.Thread(target=stranger.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 10
+    while not stranger.started:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    taken = stranger.servers[0].sockets[0].getsockname()[1]
+    try:
+        ports, any_free = iter([taken]), service_process.free_port
+        monkeypatch.setattr(service_process, "free_port", lambda: next(ports, None) or any_free())
+        with running_daemon(write_config()) as daemon:
+            assert daemon.port != taken
+            assert httpx.get(daemon.base + "/v1/status", timeout=5).json()["versions"]
+    finally:
+        stranger.should_exit = True
+        thread.join(10)
+
+
+async def _healthy_app(scope, receive, send):
+    """An ASGI app that answers every request 200, as any other daemon's /healthz would."""
+    if scope["type"] != "http":
+        return
+    await send({"type": "http.response.start", "status": 200, "headers": [(b"content-type", b"application/json")]})
+    await send({"type": "http.response.body", "body": b'{"status": "ok", "hardware_thread": "alive"}'})
