@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import contextlib
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -20,7 +21,6 @@ from appliance.commands.serve import build_store
 from appliance.service.capture_service import CaptureService
 from appliance.service.keys import KeyRing
 from appliance.storage.calibration import CalibrationStore
-from tests.service_process import free_port
 
 
 def build_service(
@@ -40,9 +40,13 @@ def serving(service: CaptureService, *, with_app: Callable[[FastAPI], None] | No
     app = create_app(service, Authenticator(KeyRing(service.config.api.keys_file), require_keys=False))
     if with_app is not None:
         with_app(app)
-    port = free_port()
+    # Bound here and handed to uvicorn, so that no other process can take the port between
+    # choosing it and listening on it (as it can with a port number alone).
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_config=None, access_log=False))
-    thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, name="uvicorn", daemon=True)
     service.start()
     thread.start()
     deadline = time.monotonic() + 10
@@ -55,4 +59,5 @@ def serving(service: CaptureService, *, with_app: Callable[[FastAPI], None] | No
     finally:
         server.should_exit = True
         thread.join(10)
+        sock.close()
         service.stop(10)
