@@ -26,6 +26,7 @@ import dataclasses
 import numpy as np
 
 from appliance.pipeline import parallel
+from appliance.pipeline.integrate import bounding_box
 from appliance.pipeline.lines import RowInterpolator
 
 # The shaft (where the finger is close to a cylinder) starts this many half-widths of the
@@ -123,8 +124,8 @@ def sections(depth: np.ndarray, mask: np.ndarray, *, pitch_rad: float, pixel_pit
     Every column is cut on its own: bands of columns run on the pipeline's threads, each
     giving what it would as part of the whole (``_ColumnPlanes``)."""
     height = mask.shape[0]
-    rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    top, bottom, left, right = int(rows_on[0]), int(rows_on[-1]) + 1, int(cols_on[0]), int(cols_on[-1]) + 1
+    rows, columns = bounding_box(mask)
+    top, bottom, left, right = rows.start, rows.stop, columns.start, columns.stop
     length, width = bottom - top, right - left
 
     def band(span: slice) -> _ColumnPlanes:

@@ -61,9 +61,10 @@ def gradients_from_normals(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def bounding_box(mask: np.ndarray) -> tuple[slice, slice]:
-    """Row and column slices of the smallest rectangle holding every True of ``mask``."""
+    """Row and column slices (of Python ints) of the smallest rectangle holding every True
+    of ``mask`` (not empty)."""
     rows, cols = (np.flatnonzero(mask.any(axis=axis)) for axis in (1, 0))
-    return slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)
+    return slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

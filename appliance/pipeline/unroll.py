@@ -21,6 +21,7 @@ import numpy as np
 from appliance.camera_frame import pixel_to_mm
 from appliance.pipeline import parallel
 from appliance.pipeline.finger_frame import Sections, pitch_of_shaft, roll_of_sections, sections, shaft_lines
+from appliance.pipeline.integrate import bounding_box
 from appliance.pipeline.lines import RowInterpolator, interp_rows
 from appliance.pipeline.mask import largest_part
 from appliance.pipeline.ridges import (
@@ -90,9 +91,8 @@ class SkinBands:
 def skin_bands(depth: np.ndarray, mask: np.ndarray, *, factor: int) -> SkinBands:
     """``depth`` (H, W) averaged over the ``mask`` (not empty) in bands of ``factor`` rows
     that tile the mask's bounding box."""
-    rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    top, left = int(rows_on[0]), int(cols_on[0])
-    box = np.s_[top : int(rows_on[-1]) + 1, left : int(cols_on[-1]) + 1]
+    box = bounding_box(mask)
+    top, left = box[0].start, box[1].start
     inside = mask[box]
     bands = -(-inside.shape[0] // factor)
 
@@ -507,10 +507,10 @@ def print_geometry(
                    pixel_pitch_mm=pixel_pitch_mm)
     bands = skin_bands(cut.depth, cut.mask, factor=factor)
     u, v = skin_coordinates(bands, cut.depth, cut.mask, pixel_pitch_mm=pixel_pitch_mm)
-    rows_on = np.flatnonzero(cut.mask.any(axis=1))
+    rows_on_finger = bounding_box(cut.mask)[0]
     u_on = u[bands.valid]
     grid_u = np.arange(u_on.min(), u_on.max() + output_pitch_mm, output_pitch_mm)
-    grid_v = np.arange(v[rows_on[0]], v[rows_on[-1]] - output_pitch_mm, -output_pitch_mm)
+    grid_v = np.arange(v[rows_on_finger.start], v[rows_on_finger.stop - 1] - output_pitch_mm, -output_pitch_mm)
     # The print's grid in the image, and the image's pixels on the print: independent, so
     # made at once on the pipeline's threads.
     (map_cols, map_rows, on_finger, positions), (image_box, image_cols, image_rows) = parallel.together(
@@ -572,8 +572,7 @@ def _image_to_print(cut: Sections, bands: SkinBands, u: np.ndarray, v: np.ndarra
     print_cols = cv2.resize(((u - grid_u[0]) / output_pitch_mm).astype(np.float32),
                             (u.shape[1], u.shape[0] * bands.factor), interpolation=cv2.INTER_LINEAR)
     print_rows = np.repeat(((grid_v[0] - v[box[0]]) / output_pitch_mm).astype(np.float32)[:, None], u.shape[1], axis=1)
-    rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    image_box = np.s_[int(rows_on[0]) : int(rows_on[-1]) + 1, int(cols_on[0]) : int(cols_on[-1]) + 1]
+    image_box = bounding_box(mask)
     inside = mask[image_box]
     at_rows = cut.rows_of_image(depth[image_box], top=image_box[0].start)
     at_rows -= np.float32(bands.top)
