@@ -10,10 +10,12 @@ pytest.importorskip("nbis")  # NIST's tools ship for x86-64 only
 from appliance.config import AppConfig
 from appliance.hardware.simulated import SimulatedWorld
 from appliance.interchange import nbis_engine
+from appliance.interchange.iso19794_2 import read_minutiae_record
 from appliance.interchange.verdict import Limits, PrintFigures, judge
 from appliance.pipeline.reconstruct import reconstruct
 from appliance.reconstruction.inputs import rig_lights
 from tests.conftest import SMALL_RIG, deep_merge
+from tests.test_interchange_minutiae_record import standard_record
 
 # Between what the sharp (47) and the 0.3 mm-blurred (28) small-rig prints score.
 NFIQ2_LIMIT = 38
@@ -56,6 +58,24 @@ def test_the_template_read_back_matches_its_own_print_and_not_another_finger(sha
     other = nbis_engine.bozorth3(nbis_engine.minutiae(simulated_print(finger_id=2)), template)
     assert own >= 40  # Bozorth3's usual threshold for a match
     assert other < own / 2
+
+
+def test_the_template_follows_the_standard_and_loads_back_to_the_prints_own_minutiae(sharp):
+    data = nbis_engine.iso19794_2_template(sharp, finger=2, quality=47)
+    record = read_minutiae_record(data)
+    found = nbis_engine.minutiae(sharp)
+    assert (record.finger, record.quality, record.height_px, record.width_px) == (2, 47, *sharp.shape)
+    assert round(record.ppi) == 500
+    assert len(record.minutiae) == nbis_engine.minutiae_count(found) > 0
+    assert all(1 <= m.quality <= 100 for m in record.minutiae)
+    loaded = nbis_engine.load_template(data)
+    assert [(m.x(), m.y(), m.angle(), m.kind()) for m in loaded.get()] == [
+        (m.x(), m.y(), m.angle(), m.kind()) for m in found.get()]
+
+
+def test_a_template_written_to_the_standard_elsewhere_loads_every_minutia():
+    loaded = nbis_engine.load_template(standard_record())
+    assert [(m.x(), m.y(), m.angle()) for m in loaded.get()] == [(10, 20, 90.0), (300, 400, 180.0), (55, 66, 270.0)]
 
 
 def test_the_nfiq2_model_built_ahead_on_its_own_thread_serves_the_next_score(sharp, monkeypatch):

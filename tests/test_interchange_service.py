@@ -137,7 +137,7 @@ def _png_at(ppi: float | None, image: np.ndarray) -> bytes:
     (lambda png, wsq: _png_at(300, png), "300 ppi"),
     (lambda png, wsq: _png_at(None, png), "declares no resolution"),
     (lambda png, wsq: wsq[: len(wsq) // 3], "not a readable WSQ"),
-    (lambda png, wsq: b"FMR\x00 20\x00" + bytes(20), "not an ISO/IEC 19794-2"),
+    (lambda png, wsq: b"FMR\x00 20\x00" + bytes(20), "not a valid ISO/IEC 19794-2:2005"),
     (lambda png, wsq: _png_at(500, np.full((300, 300), 255, np.uint8)), "does not look like a fingerprint"),
     (lambda png, wsq: b"GIF89a....", "must be a PNG or WSQ"),
 ])

@@ -17,6 +17,7 @@ import threading
 from typing import TYPE_CHECKING
 
 from appliance.errors import ApplianceError, BadInput
+from appliance.interchange import iso19794_2
 
 if TYPE_CHECKING:
     import numpy as np
@@ -30,6 +31,8 @@ else:
     UNAVAILABLE_REASON = None
 
 AVAILABLE = _nbis is not None
+_KIND_NAMES = {} if _nbis is None else {_nbis.MinutiaKind.RIDGE_ENDING: "ridge_ending",
+                                         _nbis.MinutiaKind.BIFURCATION: "bifurcation"}
 PPI = 500.0
 # The bindings' extractors are shared; one call at a time keeps the C libraries' state sane.
 _lock = threading.Lock()
@@ -160,24 +163,58 @@ class NoMinutiae(ApplianceError):
     status = 422
 
 
-def iso19794_2_template(image: np.ndarray) -> bytes:
-    """The ISO/IEC 19794-2:2005 minutiae template of a 500 ppi print; ``NoMinutiae`` if it has none."""
+def iso19794_2_template(image: np.ndarray, *, finger: int = 0, quality: int = 0) -> bytes:
+    """The ISO/IEC 19794-2:2005 minutiae record of a 500 ppi print: MINDTCT's minutiae,
+    ``finger`` its position code, ``quality`` 0-100; ``NoMinutiae`` if it has none.
+
+    Written by our own ``iso19794_2`` writer: the bindings' own (``to_iso_19794_2_2005``)
+    leaves out the resolution, the number of views, two bytes of the view's header and the
+    extended data length, so a reader that follows the standard finds no minutiae in it.
+    """
     found = minutiae(image)
-    if minutiae_count(found) == 0:
-        raise NoMinutiae("MINDTCT found no minutiae in the print, so there is no template to write")
     with _lock:
-        return bytes(found.to_iso_19794_2_2005())
+        listed = found.get()
+        if not listed:
+            raise NoMinutiae("MINDTCT found no minutiae in the print, so there is no template to write")
+        # A view holds at most 255: the most reliable. MINDTCT's reliability 0-1 goes on
+        # the record's 1-100 (0 would say "not reported").
+        kept = sorted(listed, key=lambda m: -m.reliability())[: iso19794_2.MAX_MINUTIAE]
+        points = tuple(
+            iso19794_2.Minutia(m.x(), m.y(), m.angle(), _KIND_NAMES[m.kind()],
+                               min(100, max(1, round(100 * m.reliability()))))
+            for m in (kept if len(listed) > iso19794_2.MAX_MINUTIAE else listed)
+        )
+    height, width = image.shape
+    return iso19794_2.minutiae_record(iso19794_2.MinutiaeRecord(
+        width_px=width, height_px=height, ppi=PPI, finger=finger, quality=quality, minutiae=points))
 
 
 def load_template(data: bytes, *, what: str = "template"):
-    """An ISO/IEC 19794-2:2005 template as minutiae; ``BadInput`` if it is not one."""
+    """An ISO/IEC 19794-2:2005 record's first finger view as minutiae; ``BadInput`` naming
+    the field at fault if it is not a valid 500 ppi record."""
     _require()
+    record = iso19794_2.read_minutiae_record(data, what=what)
     with _lock:
         try:
-            return _extractor(False).load_iso_19794_2_2005(bytes(data))
+            return _extractor(False).load_iso_19794_2_2005(_bindings_layout(record))
         except _nbis.NbisError as exc:
             detail = exc.args[0] if exc.args else type(exc).__name__
-            raise BadInput(f"{what} is not an ISO/IEC 19794-2:2005 minutiae template: {detail}", field=what) from None
+            raise BadInput(f"{what} could not be read by NBIS: {detail}", field=what) from None
+
+
+def _bindings_layout(record: iso19794_2.MinutiaeRecord) -> bytes:
+    """The record in the layout the bindings read (their writer's): the 24-byte header
+    with resolution and view count 0, two bytes (0, the minutiae count) for the view's
+    header, the six-byte minutiae with quality on 0-63, no extended data length."""
+    body = bytearray([0, len(record.minutiae)])
+    for m in record.minutiae:
+        kind = iso19794_2.MINUTIA_KINDS.index(m.kind)
+        body += iso19794_2.MINUTIA.pack(kind << 14 | m.x_px, m.y_px, round(m.angle_deg / iso19794_2.ANGLE_STEP_DEG) % 256,
+                                        m.quality * 63 // 100)
+    header = iso19794_2.RECORD_HEADER.pack(iso19794_2.FORMAT_ID, iso19794_2.VERSION,
+                                           iso19794_2.RECORD_HEADER.size + len(body), 0,
+                                           record.width_px, record.height_px, 0, 0, 0, 0)
+    return header + bytes(body)
 
 
 def bozorth3(probe, reference) -> int:

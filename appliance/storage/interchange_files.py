@@ -77,8 +77,10 @@ def fingerprint_bytes(stored: StoredPrint, fmt: str, identity: InterchangeConfig
 
 
 def template_bytes(stored: StoredPrint) -> bytes:
-    """The print's ISO/IEC 19794-2:2005 minutiae template."""
-    return nbis_engine.iso19794_2_template(stored.image)
+    """The print's ISO/IEC 19794-2:2005 minutiae template; its finger quality is NFIQ 2's
+    score, 0 when there is none (the 2005 record has no code for "not computed")."""
+    quality = stored.quality if stored.quality <= 100 else 0
+    return nbis_engine.iso19794_2_template(stored.image, finger=stored.finger, quality=quality)
 
 
 def transaction_bytes(prints: list[StoredPrint], identity: InterchangeConfig, *, control_number: str) -> bytes:
