@@ -126,7 +126,7 @@ def sections(depth: np.ndarray, mask: np.ndarray, *, pitch_rad: float, pixel_pit
     height = mask.shape[0]
     rows, columns = bounding_box(mask)
     top, bottom, left, right = rows.start, rows.stop, columns.start, columns.stop
-    length, width = bottom - top, right - left
+    width = right - left
 
     def band(span: slice) -> _ColumnPlanes:
         columns = np.s_[top:bottom, left + span.start : left + min(span.stop, width)]
