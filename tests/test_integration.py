@@ -118,3 +118,45 @@ def test_the_median_level_shifts_the_same_depth_to_median_zero():
     assert np.isnan(by_median[~mask]).all()
     with pytest.raises(ValueError, match="unknown depth level"):
         integrate_normals(normals, mask, level="mode")
+
+
+def test_a_band_left_out_of_the_solve_takes_its_depth_from_the_rest_unbent_by_its_noise():
+    # A cap steep at its edge (77°), as a finger's sides are.
+    x, y = grid()
+    r2 = x**2 + y**2
+    mask = r2 < 3.9**2
+    truth = np.sqrt(np.clip(4.0**2 - r2, 1e-9, None))
+    normals = normals_of(-x / truth, -y / truth)
+    band = mask & (r2 >= 3.75**2)  # three pixels wide, sloping 70-77°
+    # As the steepest skin's normals are: flattened (blurred with the background) and noisy.
+    rng = np.random.default_rng(7)
+    noisy = normals.copy()
+    noisy[band, 2] *= 1.5
+    noisy[band] += rng.normal(0.0, 0.1, (int(band.sum()), 3))
+    noisy /= np.linalg.norm(noisy, axis=-1, keepdims=True)
+
+    def rms_error(depth: np.ndarray, where: np.ndarray) -> float:
+        error = depth[where] - truth[where]
+        return float(np.sqrt(np.mean((error - error.mean()) ** 2)))
+
+    inner = mask & ~band
+    weighed_all = integrate_normals(noisy, mask, pixel_pitch=PITCH)
+    band_left_out = integrate_normals(noisy, mask, pixel_pitch=PITCH, weighed=inner)
+    assert np.isfinite(band_left_out[mask]).all() and np.isnan(band_left_out[~mask]).all()
+    # Measured: 0.4 um left out, 1.6 um weighed.
+    assert rms_error(band_left_out, inner) < 0.001 and 3 * rms_error(band_left_out, inner) < rms_error(weighed_all, inner)
+    # Inside, the same depth as a solve of the inner part alone; the band carried out
+    # from it, each ring by its own gradients.
+    alone = integrate_normals(noisy, inner, pixel_pitch=PITCH)
+    np.testing.assert_allclose(band_left_out[inner], alone[inner], atol=1e-6)
+    clean = integrate_normals(normals, mask, pixel_pitch=PITCH, weighed=inner)
+    assert rms_error(clean, band) < 0.005
+
+
+def test_a_mask_in_pieces_the_weighed_part_does_not_reach_is_solved_whole():
+    normals, truth, mask = sphere_cap()
+    pieces = mask.copy()
+    pieces[58:62] = False  # two halves
+    upper = pieces & (np.arange(mask.shape[0])[:, None] < 58)
+    depth = integrate_normals(normals, pieces, pixel_pitch=PITCH, weighed=upper)
+    np.testing.assert_array_equal(depth, integrate_normals(normals, pieces, pixel_pitch=PITCH))

@@ -8,7 +8,7 @@ import pytest
 
 from appliance.config import AppConfig, SceneConfig
 from appliance.hardware.simulated import SimulatedWorld
-from appliance.pipeline.evaluate import on_truth_grid, register_print, spacing_errors
+from appliance.pipeline.evaluate import on_truth_grid, register_print, spacing_errors, truth_coverage
 from appliance.pipeline.quality import block_figures
 from appliance.pipeline.reconstruct import reconstruct
 from appliance.pipeline.ridges import EDGE_FADE_MM, PPI_500_MM, contact_print
@@ -195,3 +195,14 @@ def test_the_print_fades_to_white_at_its_edge_as_a_rolled_print_does():
     assert edge_band.min() > 230  # within 0.1 mm of the edge: almost white
     assert inner_band.min() < 60 and inner_band.max() > 195  # full ridge contrast inside
     assert (image[~usable] == 255).all()
+
+
+def test_the_print_reaches_the_skin_its_truth_print_shows_at_the_fingers_sides():
+    # bench.print_match's finger 2 at 0.3 MP, a finger barely rolled: its print covered 0.83
+    # of the truth print's ridge blocks while the mask was eroded by 0.05 mm at the
+    # silhouette, which at 75-84° is 0.3-0.5 mm of skin on either side.
+    from bench.print_match import capture_print
+
+    image, _, world = capture_print(2, "0.3")
+    truth = world.truth_print()
+    assert truth_coverage(image, image < 255, truth.image, truth.mask, pitch_mm=PPI_500_MM) >= 0.85

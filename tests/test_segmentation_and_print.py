@@ -67,6 +67,29 @@ def test_mask_keeps_the_steep_sides_up_to_the_rim(default_capture):
     assert not (result.mask & ~world.surface.mask).any()
 
 
+def test_a_given_mask_in_pieces_gets_depth_everywhere_and_a_print(default_capture):
+    # A capture folder's own mask.png may hold several pieces; the integration's weighed
+    # part (the mask less its steep rim) is one of them, and must not leave the rest unsolved.
+    world, ambient, frames, lights, _ = default_capture
+    pieces = world.surface.mask.copy()
+    rows = np.flatnonzero(pieces.any(axis=1))
+    pieces[(rows[0] + rows[-1]) // 2 + np.arange(-2, 2)] = False
+    pieces[5:9, 5:9] = True
+    result = reconstruct(frames, lights, bit_depth=10, ambient=ambient, pixel_pitch_mm=AppConfig().rig.pixel_pitch_mm,
+                         mask=pieces)
+    assert np.isfinite(result.depth[pieces]).all() and result.fingerprint is not None
+
+
+def test_a_given_mask_too_small_for_a_finger_is_bad_input(default_capture):
+    # A DiLiGenT folder's mask.png: a strip three pixels high used to crash the unrolling.
+    _, ambient, frames, lights, _ = default_capture
+    strip = np.zeros(frames.shape[1:], bool)
+    strip[200:203, 50:-50] = True
+    with pytest.raises(BadInput, match="the given mask covers 0.[0-9]+ % of the image; a finger covers at least 2 %"):
+        reconstruct(frames, lights, bit_depth=10, ambient=ambient, pixel_pitch_mm=AppConfig().rig.pixel_pitch_mm,
+                    mask=strip)
+
+
 def test_mask_keeps_dark_skin_on_a_rolled_finger():
     # Mottled skin (30 % albedo variation) on a finger rolled by 8°: Otsu's threshold
     # alone lost a tenth of the moderately sloping skin and two thirds of the steep.

@@ -27,6 +27,7 @@ from appliance.camera_frame import pixel_grid_mm
 from appliance.pipeline.reconstruct import (
     Reconstruction,
     ReconstructionSettings,
+    integration_part,
     lights_at,
     make_samples,
     reconstruct,
@@ -237,7 +238,7 @@ def _depth(normals: np.ndarray, lambertian_run: Reconstruction, pitch: float, me
     """
     mask = lambertian_run.mask
     filled = np.where(np.isfinite(normals), normals, lambertian_run.normals)
-    depth = integrate_normals(filled, mask, pixel_pitch=pitch, method=method)
+    depth = integrate_normals(filled, mask, pixel_pitch=pitch, method=method, weighed=integration_part(mask))
     depth += float(np.mean(lambertian_run.depth[mask] - depth[mask]))
     return depth.astype(np.float32)
 

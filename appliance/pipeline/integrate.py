@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 
+import cv2
 import numpy as np
 
 from appliance.errors import BadInput
@@ -406,6 +407,7 @@ def integrate_normals(
     depth_tolerance: float | None = None,
     initial: np.ndarray | None = None,
     level: str = "mean",
+    weighed: np.ndarray | None = None,
 ) -> np.ndarray:
     """Depth ``(H, W)`` float64 from normals on ``mask``, NaN off the mask.
 
@@ -427,20 +429,74 @@ def integrate_normals(
     initial : (H, W) float, optional
         A guess of the depth on the mask (any constant offset), for CG to start from.
     level : {"mean", "median"}
-        The depth's mean or its median over the mask is zero (the median taken here, on
-        the solve's single-precision rectangle, costs a third of one over the image).
+        The depth's mean or its median over the solved pixels is zero (the median taken
+        here, on the solve's single-precision rectangle, costs a third of one over the image).
+    weighed : (H, W) bool, optional
+        The connected part of ``mask`` whose gradients the solve weighs (default: all of
+        it); the rest of the mask takes its depth from them outwards (``carry_out``).
     """
     mask = np.asarray(mask, dtype=bool)
     if not mask.any():
         raise BadInput("the mask has fewer than 2 pixels: nothing to integrate")
     # Only the mask's bounding box is read or converted.
     rows, cols = bounding_box(mask)
+    whole = mask[rows, cols]
+    solved = whole if weighed is None else whole & weighed[rows, cols]
     # NaN off the mask (a Reconstruction's normals) never reaches the solve: the gradients
     # are read through the mask, so no NaN-free copy of the normals is needed.
     p, q = gradients_from_normals(normals[rows, cols])
     depth = np.full(mask.shape, np.nan)
-    integrate_gradients(
-        p, q, mask[rows, cols], pixel_pitch=pixel_pitch, method=method, depth_tolerance=depth_tolerance,
+    solve_on = functools.partial(
+        integrate_gradients, p, q, pixel_pitch=pixel_pitch, method=method, depth_tolerance=depth_tolerance,
         initial=None if initial is None else initial[rows, cols], level=level, out=depth[rows, cols],
     )
+    solve_on(solved)
+    # A weighed part that leaves a piece of the mask out of reach (a mask in pieces): the
+    # mask is solved whole.
+    if solved is not whole and not carry_out(depth[rows, cols], p, q, solved, whole, pixel_pitch=pixel_pitch):
+        solve_on(whole)
     return depth
+
+
+def carry_out(depth: np.ndarray, p: np.ndarray, q: np.ndarray, known: np.ndarray, mask: np.ndarray, *,
+              pixel_pitch: float) -> bool:
+    """Fill ``depth`` ``(H, W)`` float64 on ``mask`` beyond ``known`` in place, ring by ring
+    outwards: each pixel the mean over its ``known`` 4-neighbours of their depth plus the
+    step the gradients ``p``, ``q`` give (as in the solve's equations). Returns whether
+    every pixel was reached (those no ring reaches stay as they are).
+
+    For a band a few pixels wide around the solved part: the steepest skin's normals are
+    several degrees off and its gradients large (6 at 80°), and weighed in the solve, as
+    its natural boundary, they bend the depth of the whole finger.
+    """
+    height, width = mask.shape
+    # The band's pixels, row by row: OpenCV finds them in a seventh of np.nonzero's time.
+    band = cv2.findNonZero(np.not_equal(mask, known & mask).view(np.uint8))
+    if band is None:
+        return True
+    cols, rows = band.reshape(-1, 2).T  # (x, y) pairs
+    have = known & mask
+    half = 0.5 * pixel_pitch
+    # (row step, column step, depth change per unit of the two pixels' summed gradient):
+    # a step right adds p * pitch, a step down a row (against y) takes q * pitch away.
+    steps = ((0, 1, p, -half), (0, -1, p, half), (1, 0, q, half), (-1, 0, q, -half))
+    while rows.size:
+        total = np.zeros(rows.size)
+        count = np.zeros(rows.size, dtype=np.int8)
+        for row_step, col_step, gradient, per_gradient in steps:
+            # The neighbour at (row + row_step, col + col_step) reached this pixel by the
+            # opposite step.
+            r, c = rows + row_step, cols + col_step
+            inside = (r >= 0) & (r < height) & (c >= 0) & (c < width)
+            r, c = np.where(inside, r, rows), np.where(inside, c, cols)
+            usable = inside & have[r, c]
+            change = per_gradient * (gradient[rows, cols] + gradient[r, c])
+            total += np.where(usable, depth[r, c] + change, 0.0)
+            count += usable
+        reached = count > 0
+        if not reached.any():
+            return False
+        depth[rows[reached], cols[reached]] = total[reached] / count[reached]
+        have[rows[reached], cols[reached]] = True
+        rows, cols = rows[~reached], cols[~reached]
+    return True

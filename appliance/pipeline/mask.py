@@ -42,6 +42,8 @@ def flooded_from(region: np.ndarray, seed: tuple[int, int]) -> np.ndarray:
 
 
 _FLOODED = 128  # regions are 255, the background 0 until flooded
+# A region smaller than this share of the image is not a finger.
+MIN_FINGER_AREA_FRACTION = 0.02
 
 
 def deepest_point(region: np.ndarray, *, step: int = 4) -> tuple[tuple[int, int], float]:
@@ -55,6 +57,20 @@ def deepest_point(region: np.ndarray, *, step: int = 4) -> tuple[tuple[int, int]
     if radius <= 0:
         raise FingerNotDetected("no finger detected: nothing stands out from the background")
     return (x * step, y * step), step * radius
+
+
+def without_rim(region: np.ndarray, rim_fraction: float, *, rim_px: int | None = None, least_px: int = 0) -> np.ndarray:
+    """``region`` ``(H, W)`` uint8 0/255 eroded by a rim of ``rim_px`` pixels, by default
+    ``rim_fraction`` of its half-width (its largest inscribed radius, ``deepest_point``),
+    rounded, and at least ``least_px``: uint8 0/255, the 4-connected part around the
+    deepest point (an erosion, or an opening before it, may cut off slivers; the part has no
+    holes that ``region`` lacks, since what the erosion removes touches the background).
+    ``FingerNotDetected`` if ``region`` is empty.
+    """
+    seed, half_width = deepest_point(region)
+    rim_px = max(least_px, round(rim_fraction * half_width)) if rim_px is None else rim_px
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rim_px + 1, 2 * rim_px + 1))
+    return flooded_from(cv2.erode(region, kernel) if rim_px > 0 else region.copy(), seed)
 
 
 def percentile(values: np.ndarray, q: float) -> float:
@@ -83,8 +99,8 @@ def segment_finger(
     *,
     rim_px: int | None = None,
     weak_fraction: float = 0.2,
-    rim_fraction: float = 0.007,
-    min_area_fraction: float = 0.02,
+    rim_fraction: float = 0.002,
+    min_area_fraction: float = MIN_FINGER_AREA_FRACTION,
 ) -> np.ndarray:
     """Finger mask from the brightest of the ambient-subtracted frames at every pixel.
 
@@ -95,15 +111,18 @@ def segment_finger(
     than the background. So the mask grows from the core (from its deepest point) into
     every joined pixel brighter than the background by ``weak_fraction`` of the skin's
     contrast (hysteresis), fills its holes, opens away one-pixel spurs (they slow
-    integration and carry no ridge) and is eroded away from the rim. Skin that fewer than
-    three LEDs light stays in the mask: the solve marks it unsolved, and the verdict
-    counts it.
+    integration and carry no ridge) and is eroded by a thin rim (``without_rim``). Skin
+    that fewer than three LEDs light stays in the mask: the solve marks it unsolved, and
+    the verdict counts it.
 
-    The rim is the skin sloping more than about 80°: lit by few LEDs, blurred with the
-    background, its normals several degrees off, and beyond the nail edge that a rolled
-    print reaches. On a finger's roughly elliptic cross-section it is a band whose width is
-    a fixed share of the finger's half-width (about 0.05 mm of 7.5 mm), so the erosion is
-    ``rim_fraction`` of the half-width in pixels unless ``rim_px`` fixes it.
+    The rim is the skin blurred with the background past the silhouette. The hysteresis
+    already stops 1-3 pixels inside the true silhouette, where the skin slopes 75-84°, so
+    the rim eroded is thin: ``rim_fraction`` of the finger's half-width (none at 0.3 MP,
+    one pixel at 1.3 MP) unless ``rim_px`` fixes it. Every pixel more costs the print the
+    skin it shows, a tenth of a millimetre at 80°: eroding 0.05 mm of 7.5 mm cut the
+    print's side bands off, so that it covered 0.83 of its truth print's ridges. The
+    steep skin's normals are several degrees off; the integration does not weigh them
+    (``reconstruct.STEEP_RIM_FRACTION``).
 
     Parameters
     ----------
@@ -143,15 +162,7 @@ def segment_finger(
     weak = min(threshold, background + weak_fraction * (skin - background))
     region = filled(flooded_from(cv2.compare(scaled, weak, cv2.CMP_GT), core_seed))
     region = cv2.morphologyEx(region, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
-    seed, half_width = deepest_point(region)
-    if rim_px is None:
-        rim_px = max(1, round(rim_fraction * half_width))
-    if rim_px > 0:
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rim_px + 1, 2 * rim_px + 1))
-        # The erosion may cut off slivers: keep the part around the deepest point (it cannot
-        # make holes: what it removes touches the background outside).
-        region = flooded_from(cv2.erode(region, kernel), seed)
-    mask = region > 0
+    mask = without_rim(region, rim_fraction, rim_px=rim_px) > 0
     if np.count_nonzero(mask) < min_area_fraction * mask.size:
         raise FingerNotDetected(
             f"no finger detected: the brightest region covers {100 * mask.mean():.1f} % of the image"

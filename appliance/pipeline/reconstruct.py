@@ -27,12 +27,17 @@ from appliance.pipeline.flat_field import flat_field
 from appliance.pipeline.integrate import bounding_box, gradients_from_normals, integrate_normals
 from appliance.pipeline.lambertian import PixelSolution, RejectionSettings, solve_lambertian
 from appliance.pipeline.lights import LightSet, check_not_degenerate
-from appliance.pipeline.mask import segment_finger
+from appliance.pipeline.mask import MIN_FINGER_AREA_FRACTION, segment_finger, without_rim
 from appliance.pipeline.quality import print_quality
 from appliance.pipeline.ridges import PPI_500_MM, masked_blur
 from appliance.pipeline.unroll import rolled_print
 
 COARSE_PITCH_MM = 0.16
+# The integration weighs the gradients of the mask less this band (a share of the finger's
+# half-width: one pixel at 0.3 MP, two at 1.3 MP), the skin sloping past about 80°, and
+# carries the depth out to it. Weighed, its noisy gradients raised the depth error on the
+# skin under 60° by a third on matte skin (11.0 -> 14.6 um at 0.3 MP, 12.9 -> 17.5 um at 1.3 MP).
+STEEP_RIM_FRACTION = 0.005
 
 
 @dataclasses.dataclass(frozen=True)
@@ -385,6 +390,13 @@ def block_mean(images: np.ndarray, factor: int) -> np.ndarray:
     return blocks.sum(axis=-3).sum(axis=-1) / (factor * factor)
 
 
+def integration_part(mask: np.ndarray) -> np.ndarray:
+    """``(H, W)`` bool: the part of ``mask`` whose gradients integration weighs, the mask
+    less its steepest rim (``STEEP_RIM_FRACTION``, at least the outermost pixel); the rim's
+    depth is carried out to it."""
+    return without_rim(mask.astype(np.uint8) * np.uint8(255), STEEP_RIM_FRACTION, least_px=1) > 0
+
+
 def coarse_depth(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, mask: np.ndarray,
                  x: np.ndarray, y: np.ndarray, pitch: float, lights: LightSet,
                  settings: ReconstructionSettings, factor: int) -> np.ndarray:
@@ -498,6 +510,9 @@ def _reconstruct(
         mask = segment_finger(brightest_signal(frames, gains, ambient_frame))
     elif mask.shape != shape:
         raise BadInput(f"mask is {mask.shape}, frames are {shape}")
+    elif np.count_nonzero(mask) < MIN_FINGER_AREA_FRACTION * mask.size:
+        raise BadInput(f"the given mask covers {100 * np.count_nonzero(mask) / mask.size:.2f} % of the image; "
+                       f"a finger covers at least {100 * MIN_FINGER_AREA_FRACTION:.0f} %")
     timings["mask"] = time.perf_counter() - clock
 
     pitch = pixel_pitch_mm if pixel_pitch_mm is not None else 1.0
@@ -526,7 +541,8 @@ def _reconstruct(
     clock = time.perf_counter()
     # Under near lights the coarse depth is a start close to the answer.
     depth = integrate_normals(normals, mask, pixel_pitch=pitch, method=settings.integration, initial=smooth_depth,
-                              level="mean" if heights is not None else "median")
+                              level="mean" if heights is not None else "median",
+                              weighed=integration_part(mask))
     # The constant: that of the near-light depth where there is one, else the nominal
     # height (in mm, so only where depth is in mm; depth in pixels keeps median zero).
     if heights is not None:
