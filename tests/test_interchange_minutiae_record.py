@@ -93,3 +93,17 @@ def test_a_template_of_the_bindings_own_layout_is_refused_with_a_way_out():
            + struct.pack(">HHBB", 1 << 14 | 10, 20, 64, 3))
     with pytest.raises(BadInput, match="exported again"):
         read_minutiae_record(old)
+
+
+def test_bytes_past_the_only_view_and_a_cut_off_view_header_are_refused():
+    with pytest.raises(BadInput, match="3 bytes follow the record's only finger view"):
+        read_minutiae_record(standard_record(length_change=3) + b"abc")
+    header_only = standard_record()[:24]
+    with pytest.raises(BadInput, match="view's header is cut off"):
+        read_minutiae_record(header_only[:8] + struct.pack(">I", 26) + header_only[12:] + b"\x02\x01")
+
+
+def test_the_writer_refuses_coordinates_past_14_bits():
+    with pytest.raises(ValueError, match="14-bit"):
+        minutiae_record(MinutiaeRecord(width_px=20000, height_px=100, ppi=500.0, finger=1, quality=50,
+                                       minutiae=(Minutia(16500, 5, 0.0, "bifurcation", 1),)))

@@ -8,6 +8,7 @@ import pytest
 pytest.importorskip("nbis")  # NIST's tools ship for x86-64 only
 
 from appliance.config import AppConfig
+from appliance.errors import BadInput
 from appliance.hardware.simulated import SimulatedWorld
 from appliance.interchange import nbis_engine
 from appliance.interchange.iso19794_2 import read_minutiae_record
@@ -97,3 +98,8 @@ def test_nfiq2_reports_the_native_measures_its_score_weighs(sharp):
     assert 0.0 < features["OCL_Bin10_Mean"] <= 1.0
     assert features["FingerJetFX_MinutiaeCount"] >= 10
     assert {"FDA_Bin10_Mean", "LCS_Bin10_Mean", "RVUP_Bin10_Mean", "Mu", "MMB"} <= set(features)
+
+
+def test_a_template_without_minutiae_is_refused_before_nbis_reads_it():
+    with pytest.raises(BadInput, match="reference holds no minutiae"):
+        nbis_engine.load_template(standard_record([]), what="reference")

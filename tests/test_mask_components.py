@@ -4,7 +4,7 @@ segmentation's scale is numpy's percentile."""
 import numpy as np
 import pytest
 
-from appliance.pipeline.mask import largest_component, percentile
+from appliance.pipeline.mask import deepest_point, largest_component, percentile, without_rim
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64, np.uint16])
@@ -40,3 +40,14 @@ def test_background_reaching_the_image_border_is_no_hole():
 
 def test_nothing_in_view_gives_an_empty_mask():
     assert not largest_component(np.zeros((10, 10), bool)).any()
+
+
+def test_a_rim_taken_off_a_mask_with_a_pinhole_by_its_deepest_point_keeps_the_mask():
+    # The deepest point is found on every fourth row and column: a pinhole next to it,
+    # widened by the erosion, swallowed the seed, and the flood from it took the hole.
+    yy, xx = np.mgrid[:200, :200]
+    region = (((xx - 100) ** 2 + (yy - 100) ** 2) < 80**2).astype(np.uint8) * 255
+    (x, y), _ = deepest_point(region)
+    region[y, x + 1] = 0
+    inner = without_rim(region, 0.0, rim_px=2) > 0
+    assert inner.sum() > 0.9 * (region > 0).sum() and not inner[y, x + 1]

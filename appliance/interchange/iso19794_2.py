@@ -78,11 +78,22 @@ class MinutiaeRecord:
     capture_device_id: int = 0
 
 
+def packed_minutia(minutia: Minutia, quality: int) -> bytes:
+    """The six bytes of one minutia, with ``quality`` as its last byte (the bindings'
+    own layout keeps another scale there)."""
+    if not (0 <= minutia.x_px < 1 << 14 and 0 <= minutia.y_px < 1 << 14):
+        raise ValueError(f"minutia at ({minutia.x_px}, {minutia.y_px}) does not fit 14-bit coordinates")
+    kind = MINUTIA_KINDS.index(minutia.kind)
+    angle = round(minutia.angle_deg / ANGLE_STEP_DEG) % 256
+    return MINUTIA.pack(kind << 14 | minutia.x_px, minutia.y_px, angle, quality)
+
+
 def minutiae_record(record: MinutiaeRecord) -> bytes:
     """The record as ISO/IEC 19794-2:2005 bytes, one finger view, no extended data.
 
     Raises ``ValueError`` for a field the format cannot hold (our own values, never the
-    kiosk's: they are checked where they come in)."""
+    kiosk's: they are checked where they come in), ``BadInput`` for a finger position
+    that is not a code 0-10."""
     if not 0 <= record.quality <= 100:
         raise ValueError(f"finger quality must be 0-100, got {record.quality}")
     if len(record.minutiae) > MAX_MINUTIAE:
@@ -97,9 +108,7 @@ def minutiae_record(record: MinutiaeRecord) -> bytes:
             raise ValueError(f"minutia at ({minutia.x_px}, {minutia.y_px}) lies outside the image")
         if not 0 <= minutia.quality <= 100:
             raise ValueError(f"minutia quality must be 0-100, got {minutia.quality}")
-        kind = MINUTIA_KINDS.index(minutia.kind)
-        angle = round(minutia.angle_deg / ANGLE_STEP_DEG) % 256
-        body.append(MINUTIA.pack(kind << 14 | minutia.x_px, minutia.y_px, angle, minutia.quality))
+        body.append(packed_minutia(minutia, minutia.quality))
     body.append(EXTENDED_LENGTH.pack(0))
     length = RECORD_HEADER.size + sum(map(len, body))
     header = RECORD_HEADER.pack(FORMAT_ID, VERSION, length, record.capture_device_id & 0x0FFF,
@@ -108,12 +117,15 @@ def minutiae_record(record: MinutiaeRecord) -> bytes:
 
 
 def read_minutiae_record(data: bytes, *, what: str = "template") -> MinutiaeRecord:
-    """The first finger view of an ISO/IEC 19794-2:2005 record, checked field by field.
+    """The first finger view of an ISO/IEC 19794-2:2005 record.
 
     Raises ``BadInput`` naming ``what`` and the field at fault: another format or
     version, a length that is not the data's, no finger view, a resolution other than
     500 ppi (minutiae distances are in pixels, so a matcher compares like with like only
-    at one resolution), a truncated view, or a field outside its range.
+    at one resolution), a truncated view, bytes past a record's only view, a finger
+    position, finger quality, minutia type, place or quality outside its range. The
+    capture equipment, the view number, the impression type and reserved bits are read
+    as they come (no matcher uses them); views after the first are skipped unread.
     """
     def refuse(reason: str) -> BadInput:
         return BadInput(f"{what} is not a valid ISO/IEC 19794-2:2005 minutiae record: {reason}", field=what)
@@ -165,7 +177,10 @@ def read_minutiae_record(data: bytes, *, what: str = "template") -> MinutiaeReco
         minutiae.append(Minutia(x, y, angle * ANGLE_STEP_DEG, MINUTIA_KINDS[kind], minutia_quality))
     offset += count * MINUTIA.size
     (extended,) = EXTENDED_LENGTH.unpack_from(data, offset)
-    if offset + EXTENDED_LENGTH.size + extended > len(data):
+    end = offset + EXTENDED_LENGTH.size + extended
+    if end > len(data):
         raise refuse(f"the extended data block announces {extended} bytes, the data ends before them")
+    if views == 1 and end != len(data):
+        raise refuse(f"{len(data) - end} bytes follow the record's only finger view")
     return MinutiaeRecord(width_px=width, height_px=height, ppi=x_resolution * CM_PER_INCH, finger=position,
                           quality=quality, minutiae=tuple(minutiae), impression=view_and_impression & 0x0F)

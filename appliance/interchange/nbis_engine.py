@@ -178,11 +178,12 @@ def iso19794_2_template(image: np.ndarray, *, finger: int = 0, quality: int = 0)
             raise NoMinutiae("MINDTCT found no minutiae in the print, so there is no template to write")
         # A view holds at most 255: the most reliable. MINDTCT's reliability 0-1 goes on
         # the record's 1-100 (0 would say "not reported").
-        kept = sorted(listed, key=lambda m: -m.reliability())[: iso19794_2.MAX_MINUTIAE]
+        if len(listed) > iso19794_2.MAX_MINUTIAE:
+            listed = sorted(listed, key=lambda m: -m.reliability())[: iso19794_2.MAX_MINUTIAE]
         points = tuple(
             iso19794_2.Minutia(m.x(), m.y(), m.angle(), _KIND_NAMES[m.kind()],
                                min(100, max(1, round(100 * m.reliability()))))
-            for m in (kept if len(listed) > iso19794_2.MAX_MINUTIAE else listed)
+            for m in listed
         )
     height, width = image.shape
     return iso19794_2.minutiae_record(iso19794_2.MinutiaeRecord(
@@ -194,6 +195,8 @@ def load_template(data: bytes, *, what: str = "template"):
     the field at fault if it is not a valid 500 ppi record."""
     _require()
     record = iso19794_2.read_minutiae_record(data, what=what)
+    if not record.minutiae:
+        raise BadInput(f"{what} holds no minutiae", field=what)
     with _lock:
         try:
             return _extractor(False).load_iso_19794_2_2005(_bindings_layout(record))
@@ -205,12 +208,11 @@ def load_template(data: bytes, *, what: str = "template"):
 def _bindings_layout(record: iso19794_2.MinutiaeRecord) -> bytes:
     """The record in the layout the bindings read (their writer's): the 24-byte header
     with resolution and view count 0, two bytes (0, the minutiae count) for the view's
-    header, the six-byte minutiae with quality on 0-63, no extended data length."""
+    header, the six-byte minutiae with quality on 0-63, no extended data length. A
+    minutia of type "other" is read as a ridge ending (Bozorth3 ignores the type)."""
     body = bytearray([0, len(record.minutiae)])
     for m in record.minutiae:
-        kind = iso19794_2.MINUTIA_KINDS.index(m.kind)
-        body += iso19794_2.MINUTIA.pack(kind << 14 | m.x_px, m.y_px, round(m.angle_deg / iso19794_2.ANGLE_STEP_DEG) % 256,
-                                        m.quality * 63 // 100)
+        body += iso19794_2.packed_minutia(m, round(m.quality * 63 / 100))
     header = iso19794_2.RECORD_HEADER.pack(iso19794_2.FORMAT_ID, iso19794_2.VERSION,
                                            iso19794_2.RECORD_HEADER.size + len(body), 0,
                                            record.width_px, record.height_px, 0, 0, 0, 0)

@@ -5,6 +5,10 @@ The finite-difference gradient equations between 4-neighbours inside the mask fo
 5-point Laplacian with the mask's edges only), symmetric positive semi-definite. Depth is
 fixed only up to a constant; solutions have mean zero.
 
+The solve may weigh a part of the mask only (``weighed``: the finger less its steepest
+rim, whose normals are the least true), the rest taking depth carried out from it
+(``carry_out``).
+
 The default solver is conjugate gradients preconditioned by a Poisson solve of the mask's
 bounding rectangle with the discrete cosine transform. That rectangle's Laplacian equals
 ``L`` everywhere but next to the silhouette, so the preconditioned system differs from the
@@ -42,6 +46,8 @@ MAX_SLOPE = 10.0
 DEPTH_TOLERANCE_PITCHES = 0.25
 # Relative residual at which the multigrid reference stops.
 REFERENCE_TOLERANCE = 1e-4
+# A weighed part of the mask (``integrate_normals``) is the mask less a rim: at least this share.
+MIN_WEIGHED_SHARE = 0.75
 # Every image of the solve (depth, residuals, transforms): depth of a few mm in single
 # precision is exact to nanometres, and each pass over the rectangle costs half.
 FLOAT = np.float32
@@ -433,7 +439,9 @@ def integrate_normals(
         here, on the solve's single-precision rectangle, costs a third of one over the image).
     weighed : (H, W) bool, optional
         The connected part of ``mask`` whose gradients the solve weighs (default: all of
-        it); the rest of the mask takes its depth from them outwards (``carry_out``).
+        it; all of it too when the part holds under ``MIN_WEIGHED_SHARE`` of the mask, or
+        leaves a piece of it out of reach); the rest of the mask, a band around it, takes
+        its depth from it outwards (``carry_out``).
     """
     mask = np.asarray(mask, dtype=bool)
     if not mask.any():
@@ -442,6 +450,8 @@ def integrate_normals(
     rows, cols = bounding_box(mask)
     whole = mask[rows, cols]
     solved = whole if weighed is None else whole & weighed[rows, cols]
+    if np.count_nonzero(solved) < MIN_WEIGHED_SHARE * np.count_nonzero(whole):
+        solved = whole  # not a rim left out: carried out ring by ring, it would cost a solve per ring
     # NaN off the mask (a Reconstruction's normals) never reaches the solve: the gradients
     # are read through the mask, so no NaN-free copy of the normals is needed.
     p, q = gradients_from_normals(normals[rows, cols])

@@ -70,7 +70,12 @@ def without_rim(region: np.ndarray, rim_fraction: float, *, rim_px: int | None =
     seed, half_width = deepest_point(region)
     rim_px = max(least_px, round(rim_fraction * half_width)) if rim_px is None else rim_px
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * rim_px + 1, 2 * rim_px + 1))
-    return flooded_from(cv2.erode(region, kernel) if rim_px > 0 else region.copy(), seed)
+    inner = cv2.erode(region, kernel) if rim_px > 0 else region.copy()
+    if not inner[seed[1], seed[0]]:
+        # The seed, found on a coarse grid, lies in a hole the erosion widened (a given
+        # mask's): the largest part instead, which a flood from there would have missed.
+        return largest_part(inner, connectivity=4).astype(np.uint8) * np.uint8(255)
+    return flooded_from(inner, seed)
 
 
 def percentile(values: np.ndarray, q: float) -> float:
@@ -119,7 +124,7 @@ def segment_finger(
     already stops 1-3 pixels inside the true silhouette, where the skin slopes 75-84°, so
     the rim eroded is thin: ``rim_fraction`` of the finger's half-width (none at 0.3 MP,
     one pixel at 1.3 MP) unless ``rim_px`` fixes it. Every pixel more costs the print the
-    skin it shows, a tenth of a millimetre at 80°: eroding 0.05 mm of 7.5 mm cut the
+    skin it shows, 0.12 mm at 80° at 1.3 MP, 0.23 at 0.3 MP: eroding 0.05 mm of 7.5 mm cut the
     print's side bands off, so that it covered 0.83 of its truth print's ridges. The
     steep skin's normals are several degrees off; the integration does not weigh them
     (``reconstruct.STEEP_RIM_FRACTION``).

@@ -21,7 +21,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from appliance.camera_frame import pixel_grid_mm
-from appliance.errors import BadInput
+from appliance.errors import BadInput, FingerNotDetected
 from appliance.pipeline import parallel
 from appliance.pipeline.flat_field import flat_field
 from appliance.pipeline.integrate import bounding_box, gradients_from_normals, integrate_normals
@@ -393,8 +393,11 @@ def block_mean(images: np.ndarray, factor: int) -> np.ndarray:
 def integration_part(mask: np.ndarray) -> np.ndarray:
     """``(H, W)`` bool: the part of ``mask`` whose gradients integration weighs, the mask
     less its steepest rim (``STEEP_RIM_FRACTION``, at least the outermost pixel); the rim's
-    depth is carried out to it."""
-    return without_rim(mask.astype(np.uint8) * np.uint8(255), STEEP_RIM_FRACTION, least_px=1) > 0
+    depth is carried out to it. A given mask too thin to show its half-width is weighed whole."""
+    try:
+        return without_rim(mask.astype(np.uint8) * np.uint8(255), STEEP_RIM_FRACTION, least_px=1) > 0
+    except FingerNotDetected:
+        return mask
 
 
 def coarse_depth(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, mask: np.ndarray,
