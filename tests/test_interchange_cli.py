@@ -8,6 +8,7 @@ import nistitl
 import pytest
 
 from appliance.cli import main
+from appliance.interchange.iso19794_2 import read_minutiae_record
 from tests.conftest import small_rig_config
 
 
@@ -45,6 +46,18 @@ def test_export_writes_each_format(results):
     message.parse((folder / "print.an2").read_bytes())
     assert message[1][3].value == "kiosk-ref-1" and next(message.iter(14)).FGP == "7"
     assert next(message.iter(14))[994].value == "capture.zip"
+
+
+def test_an_exported_template_is_the_standards_and_matches_its_results_folder(results, capsys):
+    pytest.importorskip("nbis")  # MINDTCT and Bozorth3 ship for x86-64 only
+    folder, appliance, report = results
+    out = folder / "print.fmr"
+    assert appliance("export", str(folder / "res"), "--format", "iso19794-2", "--out", str(out)) == 0
+    record = read_minutiae_record(out.read_bytes())
+    assert record.finger == 7 and record.quality == report["quality"]["nfiq2"] and round(record.ppi) == 500
+    capsys.readouterr()
+    assert appliance("match", str(out), str(folder / "res")) == 0
+    assert json.loads(capsys.readouterr().out)["decision"] == "match"
 
 
 def test_export_refuses_bad_input_with_exit_2(results, capsys):

@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 from appliance.interchange import nbis_engine
+from appliance.interchange.iso19794_2 import read_minutiae_record
 from appliance.storage.encryption import FileCipher, read_key
 from tests.conftest import SMALL_RIG, deep_merge, private_state, subprocess_env
 from tests.service_process import running_daemon, wait_for_job
@@ -98,6 +99,20 @@ def test_fingerprint_downloads_in_the_interchange_formats(daemon, capture):
     assert iso.headers["content-disposition"].endswith('-right_index.fir"')
     assert iso.content[-len(wsq.content):] == wsq.content
     assert daemon.client.get(url, params={"format": "jpeg"}).status_code == 422
+
+
+def test_the_template_download_follows_the_standard_and_verifies_its_own_capture(daemon, capture):
+    base = f"/v1/captures/{capture['id']}"
+    response = daemon.client.get(base + "/template", params={"format": "iso19794-2"})
+    assert response.status_code == 200 and response.headers["content-disposition"].endswith('-right_index.fmr"')
+    record = read_minutiae_record(response.content)
+    assert record.finger == 2 and record.quality == capture["quality"]["nfiq2"] and round(record.ppi) == 500
+    png = np.array(PIL.Image.open(io.BytesIO(daemon.client.get(base + "/fingerprint", params={"format": "png"}).content)))
+    assert (record.height_px, record.width_px) == png.shape and len(record.minutiae) >= 8
+    verified = daemon.client.post(base + "/verify", content=response.content,
+                                  headers={"content-type": "application/octet-stream"})
+    assert verified.status_code == 200, verified.text
+    assert verified.json()["reference"] == "iso19794-2" and verified.json()["decision"] == "match"
 
 
 def test_transaction_download_parses_back(daemon, capture):
