@@ -31,6 +31,7 @@ import struct
 
 from appliance.errors import BadInput
 from appliance.interchange.fingers import FINGER_NAMES, finger_position
+from appliance.interchange.resolution import is_matching_resolution
 
 FORMAT_ID = b"FMR\x00"
 VERSION = b" 20\x00"
@@ -44,7 +45,6 @@ ANGLE_STEP_DEG = 360.0 / 256.0
 IMPRESSION_LIVE_SCAN_ROLLED = 1
 MINUTIA_KINDS = ("other", "ridge_ending", "bifurcation")
 MAX_MINUTIAE = 255  # the count is one byte
-PPI_TOLERANCE = 0.02  # 490-510 ppi pass as 500
 CM_PER_INCH = 2.54
 
 
@@ -146,9 +146,8 @@ def read_minutiae_record(data: bytes, *, what: str = "template") -> MinutiaeReco
     if x_resolution == 0 or y_resolution == 0:
         raise refuse("it declares no resolution (0 pixels per centimetre); templates this appliance wrote "
                      "before it wrote the 2005 layout itself must be exported again")
-    expected = 500.0 / CM_PER_INCH
     for name, resolution in (("x", x_resolution), ("y", y_resolution)):
-        if abs(resolution / expected - 1) > PPI_TOLERANCE:
+        if not is_matching_resolution(resolution * CM_PER_INCH):
             raise refuse(f"{name} resolution {resolution} pixels/cm ({resolution * CM_PER_INCH:.0f} ppi); "
                          "it must be 500 ppi (197 pixels/cm)")
     if views == 0:

@@ -15,12 +15,12 @@ import PIL.Image
 
 from appliance.errors import BadInput
 from appliance.interchange import nbis_engine
+from appliance.interchange.resolution import is_matching_resolution
 from appliance.interchange.wsq import decode_wsq, wsq_ppi
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 WSQ_MAGIC = b"\xff\xa0"
 TEMPLATE_MAGIC = b"FMR\x00"
-PPI_TOLERANCE = 0.02  # 490-510 ppi pass as 500
 # Fewer minutiae than this and Bozorth3's score means nothing: not a usable fingerprint.
 MIN_MINUTIAE = 8
 
@@ -28,7 +28,7 @@ MIN_MINUTIAE = 8
 def _check_ppi(ppi: float | None, *, what: str) -> None:
     if ppi is None:
         raise BadInput(f"{what} declares no resolution; it must be a 500 ppi print", field=what)
-    if abs(ppi / 500.0 - 1) > PPI_TOLERANCE:
+    if not is_matching_resolution(ppi):
         raise BadInput(f"{what} is at {ppi:.0f} ppi; it must be a 500 ppi print", field=what)
 
 

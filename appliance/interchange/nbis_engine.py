@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 from appliance.errors import ApplianceError, BadInput
 from appliance.interchange import iso19794_2
+from appliance.interchange.resolution import PPI
 
 if TYPE_CHECKING:
     import numpy as np
@@ -33,7 +34,6 @@ else:
 AVAILABLE = _nbis is not None
 _KIND_NAMES = {} if _nbis is None else {_nbis.MinutiaKind.RIDGE_ENDING: "ridge_ending",
                                          _nbis.MinutiaKind.BIFURCATION: "bifurcation"}
-PPI = 500.0
 # The bindings' extractors are shared; one call at a time keeps the C libraries' state sane.
 _lock = threading.Lock()
 
