@@ -449,9 +449,11 @@ def integrate_normals(
     # Only the mask's bounding box is read or converted.
     rows, cols = bounding_box(mask)
     whole = mask[rows, cols]
-    solved = whole if weighed is None else whole & weighed[rows, cols]
-    if np.count_nonzero(solved) < MIN_WEIGHED_SHARE * np.count_nonzero(whole):
-        solved = whole  # not a rim left out: carried out ring by ring, it would cost a solve per ring
+    solved = whole
+    if weighed is not None:
+        solved = whole & weighed[rows, cols]
+        if np.count_nonzero(solved) < MIN_WEIGHED_SHARE * np.count_nonzero(whole):
+            solved = whole  # not a rim left out: carried out ring by ring, it would cost a solve per ring
     # NaN off the mask (a Reconstruction's normals) never reaches the solve: the gradients
     # are read through the mask, so no NaN-free copy of the normals is needed.
     p, q = gradients_from_normals(normals[rows, cols])
@@ -480,12 +482,12 @@ def carry_out(depth: np.ndarray, p: np.ndarray, q: np.ndarray, known: np.ndarray
     its natural boundary, they bend the depth of the whole finger.
     """
     height, width = mask.shape
+    have = known & mask
     # The band's pixels, row by row: OpenCV finds them in a seventh of np.nonzero's time.
-    band = cv2.findNonZero(np.not_equal(mask, known & mask).view(np.uint8))
+    band = cv2.findNonZero(np.not_equal(mask, have).view(np.uint8))
     if band is None:
         return True
     cols, rows = band.reshape(-1, 2).T  # (x, y) pairs
-    have = known & mask
     half = 0.5 * pixel_pitch
     # (row step, column step, depth change per unit of the two pixels' summed gradient):
     # a step right adds p * pitch, a step down a row (against y) takes q * pitch away.
