@@ -175,7 +175,7 @@ interchange:
   originating_agency: APPLIANCE   # ANSI/NIST-ITL ORI (1.008) and SRC (14.004)
   destination_agency: AFIS        # DAI (1.007)
   transaction_type: CAR           # TOT (1.004)
-  capture_device_id: 0            # ISO/IEC 19794-4 capture device ID; 0 = not reported
+  capture_device_id: 0            # in 19794-4 and 19794-2 records, 0-4095 (12 bits); 0 = not reported
   device_make: fingerprint-appliance   # 14.904 MMS make, model and serial number
   device_model: contactless-ps
   device_serial: unknown

@@ -489,7 +489,11 @@ class InterchangeConfig(Section):
     transaction_type: str = Field(
         "CAR", min_length=1, max_length=16, pattern=r"^[A-Za-z0-9]+$", description="ANSI/NIST-ITL TOT (1.004)."
     )
-    capture_device_id: int = Field(0, ge=0, le=0xFFFF, description="ISO/IEC 19794-4 capture device ID; 0 unreported.")
+    # 12 bits: the 19794-2:2005 header keeps the other 4 of its 2 bytes for the equipment's
+    # certification, and one ID serves both records (19794-4's field would take 16).
+    capture_device_id: int = Field(0, ge=0, le=0x0FFF,
+                                   description="Capture device ID in ISO/IEC 19794-4 and 19794-2 records, "
+                                               "0-4095; 0 unreported.")
     device_make: str = Field("fingerprint-appliance", min_length=1, max_length=50, description="14.904 MMS make.")
     device_model: str = Field("contactless-ps", min_length=1, max_length=50, description="14.904 MMS model.")
     device_serial: str = Field("unknown", min_length=1, max_length=50, description="14.904 MMS serial number.")

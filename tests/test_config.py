@@ -71,6 +71,7 @@ def test_a_bad_environment_value_names_the_variable_or_key(write_config, monkeyp
         ({"rig": {"light_model": "sunlight"}}, "rig.light_model = 'sunlight'"),
         ({"capture": {"setle_ms": 3}}, "capture.setle_ms: unknown key"),
         ({"leds": {"backend": "laser"}}, "leds"),
+        ({"interchange": {"capture_device_id": 4096}}, "interchange.capture_device_id = 4096"),
     ],
 )
 def test_wrong_value_names_key_value_and_allowed(write_config, extra, expected):

@@ -12,10 +12,13 @@ from appliance.interchange.iso19794_2 import read_minutiae_record
 from tests.conftest import small_rig_config
 
 
+DEVICE_ID = 0xABC
+
+
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     folder = tmp_path_factory.mktemp("export")
-    config = small_rig_config(folder)
+    config = small_rig_config(folder, {"interchange": {"capture_device_id": DEVICE_ID}})
 
     def appliance(*args: str) -> int:
         return main(["--config", str(config), *args])
@@ -42,6 +45,7 @@ def test_export_writes_each_format(results):
     for fmt, magic in (("wsq", b"\xff\xa0"), ("iso19794-4", b"FIR\x00010\x00"), ("an2", b"1.001:")):
         assert appliance("export", str(folder / "res"), "--format", fmt, "--out", str(folder / f"print.{fmt}")) == 0
         assert (folder / f"print.{fmt}").read_bytes().startswith(magic)
+    assert (folder / "print.iso19794-4").read_bytes()[14:16] == DEVICE_ID.to_bytes(2, "big")
     message = nistitl.Message()
     message.parse((folder / "print.an2").read_bytes())
     assert message[1][3].value == "kiosk-ref-1" and next(message.iter(14)).FGP == "7"
@@ -55,6 +59,7 @@ def test_an_exported_template_is_the_standards_and_matches_its_results_folder(re
     assert appliance("export", str(folder / "res"), "--format", "iso19794-2", "--out", str(out)) == 0
     record = read_minutiae_record(out.read_bytes())
     assert record.finger == 7 and record.quality == report["quality"]["nfiq2"] and round(record.ppi) == 500
+    assert record.capture_device_id == DEVICE_ID
     capsys.readouterr()
     assert appliance("match", str(out), str(folder / "res")) == 0
     assert json.loads(capsys.readouterr().out)["decision"] == "match"

@@ -32,18 +32,19 @@ def test_a_record_in_the_standards_layout_is_read_field_by_field():
 
 
 def test_the_writer_puts_every_field_where_the_standard_has_it():
-    record = MinutiaeRecord(width_px=386, height_px=420, ppi=500.0, finger=7, quality=53,
+    record = MinutiaeRecord(width_px=386, height_px=420, ppi=500.0, finger=7, quality=53, capture_device_id=0xABC,
                             minutiae=(Minutia(10, 20, 90.0, "ridge_ending", 50), Minutia(300, 400, 181.0, "bifurcation", 60)))
     data = minutiae_record(record)
     assert data[:8] == b"FMR\x00 20\x00"
-    assert struct.unpack_from(">I", data, 8)[0] == len(data) == 24 + 4 + 2 * 6 + 2
+    assert struct.unpack_from(">IH", data, 8) == (len(data), 0x0ABC)  # no compliance bits, the 12-bit device ID
+    assert len(data) == 24 + 4 + 2 * 6 + 2
     assert struct.unpack_from(">HHHHBB", data, 14) == (386, 420, 197, 197, 1, 0)
     assert tuple(data[24:28]) == (7, 0x01, 53, 2)  # position, view 0 / rolled, quality, count
     assert data[28:34] == struct.pack(">HHBB", 1 << 14 | 10, 20, 64, 50)
     assert data[34:40] == struct.pack(">HHBB", 2 << 14 | 300, 400, 129, 60)  # 181° to the nearest step
     assert data[-2:] == b"\x00\x00"  # no extended data
     assert read_minutiae_record(data) == MinutiaeRecord(
-        width_px=386, height_px=420, ppi=197 * 2.54, finger=7, quality=53,
+        width_px=386, height_px=420, ppi=197 * 2.54, finger=7, quality=53, capture_device_id=0xABC,
         minutiae=(Minutia(10, 20, 90.0, "ridge_ending", 50), Minutia(300, 400, 129 * 360 / 256, "bifurcation", 60)))
 
 
@@ -85,6 +86,8 @@ def test_the_writer_refuses_what_the_record_cannot_hold():
         minutiae_record(MinutiaeRecord(**base, minutiae=(Minutia(5, 5, 0.0, "ridge_ending", 1),) * 256))
     with pytest.raises(ValueError, match="finger quality"):
         minutiae_record(MinutiaeRecord(**{**base, "quality": 254}, minutiae=()))
+    with pytest.raises(ValueError, match="0-4095"):
+        minutiae_record(MinutiaeRecord(**base, capture_device_id=0x1000, minutiae=()))
 
 
 def test_a_template_of_the_bindings_own_layout_is_refused_with_a_way_out():

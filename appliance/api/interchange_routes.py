@@ -80,7 +80,7 @@ def get_template(
     def build():
         stored = stored_print(request, capture_id)
         media_type, suffix = INTERCHANGE_FORMATS[format]
-        return template_bytes(stored), media_type, attachment(stored.file_stem + suffix)
+        return template_bytes(stored, request.app.state.service.config.interchange), media_type, attachment(stored.file_stem + suffix)
 
     return conditional(request, f'"{capture_id}.template.{format}"', build)
 

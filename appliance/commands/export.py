@@ -63,7 +63,7 @@ def run(args: argparse.Namespace, config_loader) -> int:
     except (ValueError, KeyError) as exc:
         raise BadInput(f"{folder}: unreadable result ({exc})") from None
     if args.format == "iso19794-2":
-        data = template_bytes(stored)
+        data = template_bytes(stored, config.interchange)
     elif args.format == "an2":
         data = transaction_bytes([stored], config.interchange, control_number=control_number)
     else:

@@ -98,6 +98,8 @@ def minutiae_record(record: MinutiaeRecord) -> bytes:
         raise ValueError(f"finger quality must be 0-100, got {record.quality}")
     if len(record.minutiae) > MAX_MINUTIAE:
         raise ValueError(f"a finger view holds at most {MAX_MINUTIAE} minutiae, got {len(record.minutiae)}")
+    if not 0 <= record.capture_device_id < 1 << 12:
+        raise ValueError(f"capture device ID must be 0-4095 (12 bits), got {record.capture_device_id}")
     if not (0 < record.width_px < 1 << 16 and 0 < record.height_px < 1 << 16):
         raise ValueError(f"image size {record.width_px} x {record.height_px} does not fit the record")
     resolution = pixels_per_cm(record.ppi)
@@ -111,7 +113,7 @@ def minutiae_record(record: MinutiaeRecord) -> bytes:
         body.append(packed_minutia(minutia, minutia.quality))
     body.append(EXTENDED_LENGTH.pack(0))
     length = RECORD_HEADER.size + sum(map(len, body))
-    header = RECORD_HEADER.pack(FORMAT_ID, VERSION, length, record.capture_device_id & 0x0FFF,
+    header = RECORD_HEADER.pack(FORMAT_ID, VERSION, length, record.capture_device_id,
                                 record.width_px, record.height_px, resolution, resolution, 1, 0)
     return header + b"".join(body)
 
@@ -124,8 +126,9 @@ def read_minutiae_record(data: bytes, *, what: str = "template") -> MinutiaeReco
     500 ppi (minutiae distances are in pixels, so a matcher compares like with like only
     at one resolution), a truncated view, bytes past a record's only view, a finger
     position, finger quality, minutia type, place or quality outside its range. The
-    capture equipment, the view number, the impression type and reserved bits are read
-    as they come (no matcher uses them); views after the first are skipped unread.
+    equipment's certification bits and device ID, the view number, the impression type
+    and reserved bits are taken as they come (no matcher uses them); views after the
+    first are skipped unread.
     """
     def refuse(reason: str) -> BadInput:
         return BadInput(f"{what} is not a valid ISO/IEC 19794-2:2005 minutiae record: {reason}", field=what)
@@ -133,7 +136,7 @@ def read_minutiae_record(data: bytes, *, what: str = "template") -> MinutiaeReco
     data = bytes(data)
     if len(data) < RECORD_HEADER.size:
         raise refuse(f"{len(data)} bytes, shorter than the {RECORD_HEADER.size}-byte record header")
-    (format_id, version, length, _equipment, width, height, x_resolution, y_resolution, views,
+    (format_id, version, length, equipment, width, height, x_resolution, y_resolution, views,
      _reserved) = RECORD_HEADER.unpack_from(data)
     if format_id != FORMAT_ID:
         raise refuse(f"format identifier {format_id!r}, not {FORMAT_ID!r}")
@@ -182,4 +185,5 @@ def read_minutiae_record(data: bytes, *, what: str = "template") -> MinutiaeReco
     if views == 1 and end != len(data):
         raise refuse(f"{len(data) - end} bytes follow the record's only finger view")
     return MinutiaeRecord(width_px=width, height_px=height, ppi=x_resolution * CM_PER_INCH, finger=position,
-                          quality=quality, minutiae=tuple(minutiae), impression=view_and_impression & 0x0F)
+                          quality=quality, minutiae=tuple(minutiae), impression=view_and_impression & 0x0F,
+                          capture_device_id=equipment & 0x0FFF)

@@ -163,9 +163,10 @@ class NoMinutiae(ApplianceError):
     status = 422
 
 
-def iso19794_2_template(image: np.ndarray, *, finger: int = 0, quality: int = 0) -> bytes:
+def iso19794_2_template(image: np.ndarray, *, finger: int = 0, quality: int = 0, capture_device_id: int = 0) -> bytes:
     """The ISO/IEC 19794-2:2005 minutiae record of a 500 ppi print: MINDTCT's minutiae,
-    ``finger`` its position code, ``quality`` 0-100; ``NoMinutiae`` if it has none.
+    ``finger`` its position code, ``quality`` 0-100, ``capture_device_id`` 0-4095 (0
+    unreported); ``NoMinutiae`` if it has none.
 
     Written by our own ``iso19794_2`` writer: the bindings' own (``to_iso_19794_2_2005``)
     leaves out the resolution, the number of views, two bytes of the view's header and the
@@ -187,7 +188,8 @@ def iso19794_2_template(image: np.ndarray, *, finger: int = 0, quality: int = 0)
         )
     height, width = image.shape
     return iso19794_2.minutiae_record(iso19794_2.MinutiaeRecord(
-        width_px=width, height_px=height, ppi=PPI, finger=finger, quality=quality, minutiae=points))
+        width_px=width, height_px=height, ppi=PPI, finger=finger, quality=quality, minutiae=points,
+        capture_device_id=capture_device_id))
 
 
 def load_template(data: bytes, *, what: str = "template"):

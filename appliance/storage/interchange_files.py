@@ -76,11 +76,12 @@ def fingerprint_bytes(stored: StoredPrint, fmt: str, identity: InterchangeConfig
                                           quality=stored.quality, capture_device_id=identity.capture_device_id)
 
 
-def template_bytes(stored: StoredPrint) -> bytes:
+def template_bytes(stored: StoredPrint, identity: InterchangeConfig) -> bytes:
     """The print's ISO/IEC 19794-2:2005 minutiae template; its finger quality is NFIQ 2's
     score, 0 when there is none (the 2005 record has no code for "not computed")."""
     quality = stored.quality if stored.quality <= 100 else 0
-    return nbis_engine.iso19794_2_template(stored.image, finger=stored.finger, quality=quality)
+    return nbis_engine.iso19794_2_template(stored.image, finger=stored.finger, quality=quality,
+                                           capture_device_id=identity.capture_device_id)
 
 
 def transaction_bytes(prints: list[StoredPrint], identity: InterchangeConfig, *, control_number: str) -> bytes:
