@@ -94,6 +94,18 @@ def test_forged_cookies_are_refused(keyed, forged):
     assert httpx.get(base + "/healthz").status_code == 200
 
 
+def test_a_cookie_or_csrf_token_with_non_ascii_bytes_is_refused_not_a_crash(keyed):
+    base, operator, _ = keyed
+    for route in ("/v1/status", "/v1/session"):
+        response = httpx.get(base + route, headers={"Cookie": b"appliance_session=\xc3\xa9.1.k.\xc3\xa9"})
+        assert response.status_code in (200, 401) and response.status_code != 500, response.text
+        if route == "/v1/status":
+            assert response.status_code == 401 and response.json()["type"].endswith("/unauthorized")
+    with login(base, operator) as (client, _):
+        refused = client.post("/v1/captures", json={}, headers={"X-CSRF-Token": b"\xc3\xa9"})
+        assert refused.status_code == 403 and refused.json()["type"].endswith("/csrf_rejected")
+
+
 def test_cross_site_posts_are_refused_even_with_a_key(keyed):
     base, operator, _ = keyed
     for headers in ({"Origin": "http://evil.example"}, {"Sec-Fetch-Site": "cross-site"}, {"Origin": "null"}):

@@ -48,7 +48,7 @@ class Sessions:
     def verify(self, token: str) -> Session | None:
         """The session of a cookie value; None if forged, expired, logged out or malformed."""
         body, _, signature = token.rpartition(".")
-        if not hmac.compare_digest(self._sign(body), signature):
+        if not _same(self._sign(body), signature):
             return None
         session_id, _, rest = body.partition(".")
         expires, _, key_id = rest.partition(".")
@@ -67,4 +67,10 @@ class Sessions:
 
     @staticmethod
     def csrf_matches(session: Session, token: str | None) -> bool:
-        return token is not None and hmac.compare_digest(session.csrf_token, token)
+        return token is not None and _same(session.csrf_token, token)
+
+
+def _same(expected: str, given: str) -> bool:
+    """Constant-time equality of a secret we made (ASCII) and one a client sent, which
+    may hold any character: ``compare_digest`` raises on non-ASCII strings."""
+    return given.isascii() and hmac.compare_digest(expected, given)
