@@ -80,9 +80,12 @@ def _matches(request: Request, etag: str) -> bool:
 
 
 def conditional(request: Request, etag: str, build) -> Response:
+    """``build()``'s body, or 304 when the client holds ``etag`` already. Built either way:
+    the tag is made from the request alone, so only building tells a frame the capture
+    lacks (404) or a print without minutiae (422) from one the client has."""
+    body, media_type, headers = build()
     if _matches(request, etag):
         return Response(status_code=304, headers={"ETag": etag})
-    body, media_type, headers = build()
     return Response(body, media_type=media_type, headers={**headers, "ETag": etag})
 
 
