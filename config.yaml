@@ -9,7 +9,7 @@ api:
   unix_socket: null        # a path serves on a unix socket instead of host:port
   queue_size: 4            # captures that may wait behind the running one
   keys_file: api-keys.json # hashed API keys, managed with `appliance keys`; none means loopback only
-  max_body_bytes: 67108864 # largest request body (a calibration with gain maps)
+  max_body_bytes: 67108864 # largest upload (a calibration with gain maps, a reference print); other bodies 64 KiB
   max_event_clients: 256   # GET /v1/events clients at once; more get 429
   session_hours: 12        # a browser login (HttpOnly cookie) lasts this long, and ends with the daemon
 

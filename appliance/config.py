@@ -66,7 +66,7 @@ class ApiConfig(Section):
         Path("api-keys.json"), description="Hashed API keys (see `appliance keys`); absent or empty means no auth."
     )
     max_body_bytes: int = Field(
-        64 * 1024 * 1024, ge=1024, description="Largest request body accepted (a calibration with gain maps)."
+        64 * 1024 * 1024, ge=1024, description="Largest upload accepted (a calibration with gain maps, a reference print); other bodies 64 KiB."
     )
     session_hours: float = Field(
         12.0, gt=0, le=24 * 30, description="A browser login lasts this long (and ends with the daemon)."

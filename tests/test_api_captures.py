@@ -121,6 +121,19 @@ def test_oversized_body_is_413(service):
 
     streamed = service.post("/v1/captures", content=chunks(), headers={"content-type": "application/json"})
     assert streamed.status_code == 413
+    # A capture's options are no file: far under api.max_body_bytes (1 MiB here) is too much for them.
+    form = service.post("/v1/captures", content=b'{"label": "' + b"x" * (100 * 1024) + b'"}',
+                        headers={"content-type": "application/json"})
+    assert form.status_code == 413 and "65536 bytes" in form.json()["detail"]
+
+
+def test_a_body_of_many_errors_gets_a_short_answer(service):
+    """Thousands of unknown keys, or LEDs past the ring's maximum, are refused in a few lines."""
+    many = service.post("/v1/captures", json={f"k{i}": 1 for i in range(2000)})
+    assert many.status_code == 422 and len(many.json()["errors"]) == 20
+    assert many.json()["detail"].endswith("(and 1980 more errors)") and len(many.content) < 8000
+    leds = service.post("/v1/captures", json={"leds": [1] * 5000})
+    assert leds.status_code == 422 and "leds" in leds.json()["detail"] and len(leds.json()["errors"]) == 1
 
 
 def calibration_document(**extra) -> dict:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 from fastapi import Depends, FastAPI
 
 from appliance import __version__
@@ -18,6 +20,11 @@ from appliance.api.strict_query import refuse_unknown_query_parameters
 from appliance.api.wsbd import routes as wsbd_routes
 from appliance.service.capture_service import CaptureService
 from appliance.service.enrolments import EnrolmentService
+
+
+# The routes whose bodies are files (a calibration with gain maps, a reference print or
+# template to verify against): only these take bodies up to api.max_body_bytes.
+FILE_ROUTES = re.compile(r"/v1/calibration|/v1/captures/[^/]+/verify")
 
 
 def document_rig(app: FastAPI, *, led_count: int, supports_exposure: bool) -> None:
@@ -66,7 +73,7 @@ def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI
     app.mount("/static", page_routes.static_files(), name="static")
     wsbd_routes.install(app, service)
     document_rig(app, led_count=service.config.rig.leds.count, supports_exposure=service.camera.supports_exposure)
-    app.add_middleware(BodyLimit, max_bytes=service.config.api.max_body_bytes)
+    app.add_middleware(BodyLimit, max_bytes=service.config.api.max_body_bytes, file_routes=FILE_ROUTES)
     app.add_middleware(Authenticate)  # outside the body limit: no key, no word about bodies
     app.add_middleware(SameOrigin)
     app.add_middleware(HeadAsGet)

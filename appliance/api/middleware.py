@@ -4,6 +4,7 @@ and one log line per request (never a secret)."""
 from __future__ import annotations
 
 import logging
+import re
 import time
 from urllib.parse import urlsplit
 
@@ -19,18 +20,27 @@ SAFE_METHODS = ("GET", "HEAD", "OPTIONS")
 log = logging.getLogger("appliance.access")
 
 
-class BodyLimit:
-    """Refuses bodies over ``max_bytes``, by Content-Length or while a chunked body streams."""
+# A body that is not a file (a capture's options, a login, a WS-BD configuration) is a few
+# hundred bytes; FastAPI parses and validates bodies on the event loop, where tens of
+# megabytes of JSON stall every route for seconds.
+FORM_BODY_BYTES = 64 * 1024
 
-    def __init__(self, app: ASGIApp, *, max_bytes: int) -> None:
+
+class BodyLimit:
+    """Refuses bodies over ``max_bytes`` on the routes whose path matches ``file_routes``
+    (uploads of calibrations and reference prints), over ``FORM_BODY_BYTES`` (or
+    ``max_bytes`` if smaller) on any other, by Content-Length or while a chunked body streams."""
+
+    def __init__(self, app: ASGIApp, *, max_bytes: int, file_routes: re.Pattern[str]) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.file_routes = file_routes
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        limit = self.max_bytes
+        limit = self.max_bytes if self.file_routes.fullmatch(scope["path"]) else min(self.max_bytes, FORM_BODY_BYTES)
         too_large = f"request bodies are limited to {limit} bytes"
         headers = dict(scope["headers"])
         length = headers.get(b"content-length", b"")

@@ -18,6 +18,8 @@ from appliance.errors import ApplianceError, PayloadTooLarge
 log = logging.getLogger(__name__)
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
+# A 422 lists this many of a body's errors and counts the rest.
+MAX_LISTED_ERRORS = 20
 PROBLEM_BASE = "https://fingerprint-appliance.invalid/problems/"
 # Problem types of the errors Starlette and FastAPI raise themselves.
 HTTP_PROBLEM_TYPES = {400: "bad_request", 404: "not_found", 405: "method_not_allowed",
@@ -84,12 +86,13 @@ async def _body_drained(scope: Scope, receive: Receive) -> bool:
         return False
 
 
-def _describe_validation(errors: list[dict[str, Any]]) -> str:
+def _describe_validation(errors: list[dict[str, Any]], total: int) -> str:
     parts = []
     for error in errors:
         where = ".".join(str(p) for p in error.get("loc", ()) if p != "body") or "body"
         parts.append(f"{where}: {error.get('msg', 'invalid')}")
-    return "; ".join(parts)
+    more = f" (and {total - len(errors)} more errors)" if total > len(errors) else ""
+    return "; ".join(parts) + more
 
 
 def install_problem_handlers(app: FastAPI) -> None:
@@ -99,8 +102,11 @@ def install_problem_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-        errors = [{k: v for k, v in e.items() if k in ("loc", "msg", "type")} for e in exc.errors()]
-        return problem(422, "invalid_request", "Invalid request", _describe_validation(errors), errors=errors)
+        found = exc.errors()
+        # The first few: a body of a million unknown keys must not get a million-line answer.
+        errors = [{k: v for k, v in e.items() if k in ("loc", "msg", "type")} for e in found[:MAX_LISTED_ERRORS]]
+        return problem(422, "invalid_request", "Invalid request", _describe_validation(errors, len(found)),
+                       errors=errors)
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:

@@ -37,7 +37,9 @@ class AttemptBody(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    leds: Annotated[list[Annotated[int, BeforeValidator(_json_number)]], WithJsonSchema(LED_CHOICE_SCHEMA)] | None = (
+    # The schema's bound checked too: a body of millions of LEDs is refused before any is read.
+    leds: Annotated[list[Annotated[int, BeforeValidator(_json_number)]], Field(max_length=LED_CHOICE_SCHEMA["maxItems"]),
+                    WithJsonSchema(LED_CHOICE_SCHEMA)] | None = (
         Field(None, description="LEDs to use, numbered from 1 (the schema's maximum is this rig's count); default "
               "all. An LED the ring lacks, a repeated one or fewer than three: 400.")
     )
