@@ -103,3 +103,15 @@ def test_nfiq2_reports_the_native_measures_its_score_weighs(sharp):
 def test_a_template_without_minutiae_is_refused_before_nbis_reads_it():
     with pytest.raises(BadInput, match="reference holds no minutiae"):
         nbis_engine.load_template(standard_record([]), what="reference")
+
+
+@pytest.mark.parametrize("shape", [(10, 10), (11, 200), (64, 5000)])
+def test_a_print_nbis_cannot_take_is_refused_before_it_runs(shape):
+    # MINDTCT overruns its stack on a side of 9-11 pixels, which would kill the daemon.
+    image = np.full(shape, 255, np.uint8)
+    with pytest.raises(BadInput, match="64 to 4096 pixels on each side"):
+        nbis_engine.minutiae(image)
+    with pytest.raises(BadInput, match="64 to 4096 pixels"):
+        nbis_engine.iso19794_2_template(image)
+    score = nbis_engine.nfiq2(image)
+    assert score.score is None and score.attempted and "64 to 4096 pixels" in score.reason

@@ -155,6 +155,9 @@ def _png_at(ppi: float | None, image: np.ndarray) -> bytes:
     (lambda png, wsq: b"FMR\x00 20\x00" + bytes(20), "not a valid ISO/IEC 19794-2:2005"),
     (lambda png, wsq: _png_at(500, np.full((300, 300), 255, np.uint8)), "does not look like a fingerprint"),
     (lambda png, wsq: b"GIF89a....", "must be a PNG or WSQ"),
+    # MINDTCT overruns its stack on a side of 9-11 pixels: refused before it runs, the daemon lives.
+    (lambda png, wsq: _png_at(500, np.full((10, 10), 255, np.uint8)), "64 to 4096 pixels on each side"),
+    (lambda png, wsq: _png_at(500, np.full((11, 200), 255, np.uint8)), "got 200 x 11"),
 ])
 def test_verify_refuses_a_bad_reference_naming_it(daemon, capture, make, message):
     base = f"/v1/captures/{capture['id']}"

@@ -57,7 +57,7 @@ def minutiae_of(data: bytes, *, what: str = "reference") -> tuple[Any, str]:
             image, kind = _png_print(data, what=what), "png"
         else:
             raise BadInput(f"{what} must be a PNG or WSQ print at 500 ppi or an ISO/IEC 19794-2 template", field=what)
-        found = nbis_engine.minutiae(image)
+        found = nbis_engine.minutiae(image, what=what)
     count = nbis_engine.minutiae_count(found)
     if count < MIN_MINUTIAE:
         raise BadInput(f"{what} does not look like a fingerprint: {count} minutiae (at least {MIN_MINUTIAE})",

@@ -36,6 +36,10 @@ _KIND_NAMES = {} if _nbis is None else {_nbis.MinutiaKind.RIDGE_ENDING: "ridge_e
                                          _nbis.MinutiaKind.BIFURCATION: "bifurcation"}
 # The bindings' extractors are shared; one call at a time keeps the C libraries' state sane.
 _lock = threading.Lock()
+# Sides a print may have (pixels at 500 ppi): MINDTCT overruns its stack on a side of 9-11
+# pixels, which kills the process, and a finger's rolled print is under 2 inches a side.
+MIN_PRINT_SIDE_PX = 64
+MAX_PRINT_SIDE_PX = 4096
 
 
 class NbisUnavailable(ApplianceError):
@@ -118,7 +122,7 @@ def _require() -> None:
         raise NbisUnavailable(UNAVAILABLE_REASON or "nbis-py unavailable")
 
 
-def _png(image: np.ndarray) -> bytes:
+def _png(image: np.ndarray, *, what: str = "print") -> bytes:
     # Imported here: reconstruct starts NFIQ 2's model (``prepare_nfiq2``) before numpy and
     # OpenCV load, so that the model builds while they do.
     import cv2
@@ -126,6 +130,9 @@ def _png(image: np.ndarray) -> bytes:
 
     if image.dtype != np.uint8 or image.ndim != 2:
         raise BadInput(f"a print must be an 8-bit greyscale image, got {image.dtype} with shape {image.shape}")
+    if not all(MIN_PRINT_SIDE_PX <= side <= MAX_PRINT_SIDE_PX for side in image.shape):
+        raise BadInput(f"{what} must be {MIN_PRINT_SIDE_PX} to {MAX_PRINT_SIDE_PX} pixels on each side at 500 ppi, "
+                       f"got {image.shape[1]} x {image.shape[0]}", field=what)
     ok, encoded = cv2.imencode(".png", image)
     if not ok:
         raise BadInput("the print could not be encoded")
@@ -136,7 +143,10 @@ def nfiq2(image: np.ndarray) -> Nfiq2:
     """NFIQ 2 (ISO/IEC 29794-4) of a 500 ppi print."""
     if _nbis is None:
         return Nfiq2(score=None, reason=UNAVAILABLE_REASON, attempted=False)
-    data = _png(image)
+    try:
+        data = _png(image)
+    except BadInput as exc:  # a print NFIQ 2 cannot take (one too small) has no score, and says why
+        return Nfiq2(score=None, reason=f"NFIQ 2 could not score the print: {exc}")
     with _lock:
         try:
             quality = _extractor(True).extract_minutiae(data).quality()
@@ -146,10 +156,11 @@ def nfiq2(image: np.ndarray) -> Nfiq2:
                  features={v.name: float(v.value) for v in quality.features})
 
 
-def minutiae(image: np.ndarray):
-    """MINDTCT's minutiae of a 500 ppi print (an ``nbis.Minutiae``)."""
+def minutiae(image: np.ndarray, *, what: str = "print"):
+    """MINDTCT's minutiae of a 500 ppi print (an ``nbis.Minutiae``); ``BadInput`` naming
+    ``what`` for an image MINDTCT cannot take."""
     _require()
-    data = _png(image)
+    data = _png(image, what=what)
     with _lock:
         try:
             return _extractor(False).extract_minutiae(data)
