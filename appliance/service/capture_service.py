@@ -107,6 +107,8 @@ class CaptureService:
         self._next_retention_s = 0.0
         self._queue: queue.Queue[Job | None] = queue.Queue(maxsize=config.api.queue_size)
         self._jobs: dict[str, Job] = {}
+        # Finished jobs' records the disk refused: answered from here until retention stores them.
+        self._unstored: dict[str, dict[str, Any]] = {}
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="hardware", daemon=True)
         self._stopping = threading.Event()
@@ -159,13 +161,27 @@ class CaptureService:
             if record.get("state") not in FINAL_STATES:
                 error = InterruptedByRestart("the daemon stopped before this capture finished; capture again")
                 record = {**record, "state": "failed", "finished": utc_now(), "error": error_record(error)}
-            try:
-                self.store.save(record["id"], lambda folder, record=record: record)
-            except (ApplianceError, OSError):
+            if not self._store_record(record):
                 log.warning("could not store the outcome of interrupted capture %s; kept pending", record["id"])
+                with contextlib.suppress(ApplianceError, OSError):
+                    self.store.write_pending(record)  # so that the next start knows its outcome too
                 continue
-            self.store.drop_pending(record["id"])
             log.info("capture %s was %s when the daemon stopped", record["id"], record["state"])
+
+    def _store_record(self, record: dict[str, Any]) -> bool:
+        """Store a finished job's record and drop its pending one. If the disk refuses, the
+        record is kept in memory (``job`` and ``list_jobs`` answer from it) and retention
+        tries again; False then."""
+        try:
+            self.store.save(record["id"], lambda folder: record)
+        except (ApplianceError, OSError):
+            with self._lock:
+                self._unstored[record["id"]] = record
+            return False
+        with self._lock:
+            self._unstored.pop(record["id"], None)
+        self.store.drop_pending(record["id"])
+        return True
     @property
     def rig_state(self) -> str:
         return self._rig_state
@@ -279,6 +295,10 @@ class CaptureService:
         if now >= self._next_retention_s:
             self._next_retention_s = now + self.config.daemon.retention_interval_s
             try:
+                with self._lock:
+                    unstored = list(self._unstored.values())
+                for record in unstored:
+                    self._store_record(record)
                 self.store.apply_retention()
                 for hook in self.retention_hooks:
                     hook()
@@ -450,7 +470,18 @@ class CaptureService:
             job = self._jobs.get(capture_id)
         if job is not None:
             return job.to_record()
-        return self.store.record(capture_id)
+        return self._stored_record(capture_id)
+
+    def _stored_record(self, capture_id: str) -> dict[str, Any]:
+        """A job's record from the store, or from memory when the disk refused it."""
+        try:
+            return self.store.record(capture_id)
+        except NotFound:
+            with self._lock:
+                record = self._unstored.get(capture_id)
+            if record is None:
+                raise
+            return record
 
     def list_jobs(self, *, limit: int, before: str | None) -> tuple[list[dict[str, Any]], str | None]:
         """A page of jobs, newest first: those in memory and those stored, ids below ``before``.
@@ -459,7 +490,8 @@ class CaptureService:
         """
         with self._lock:
             in_memory = {job.id: job for job in self._jobs.values()}
-        ids = sorted(set(in_memory) | set(self.store.ids()), reverse=True)
+            unstored = set(self._unstored)
+        ids = sorted(set(in_memory) | set(self.store.ids()) | unstored, reverse=True)
         if before is not None:
             ids = [i for i in ids if i < before]
         page = []
@@ -468,7 +500,7 @@ class CaptureService:
                 return page, page[-1]["id"]
             job = in_memory.get(capture_id)
             try:
-                page.append(job.to_record() if job is not None else self.store.record(capture_id))
+                page.append(job.to_record() if job is not None else self._stored_record(capture_id))
             except NotFound:
                 continue  # deleted while we listed
         return page, None
@@ -481,10 +513,14 @@ class CaptureService:
             if job is not None and job.state not in FINAL_STATES:
                 raise RigBusy(f"capture {capture_id} is {job.state}; cancel it first")
             self._jobs.pop(capture_id, None)
+            unstored = self._unstored.pop(capture_id, None)
+            if job is not None:
+                job.deleted = True  # one cancelled while queued is still on the queue
+        self.store.drop_pending(capture_id)
         try:
             self.store.delete(capture_id)
         except NotFound:
-            if job is None:
+            if job is None and unstored is None:
                 raise
 
     def cancel(self, capture_id: str) -> dict[str, Any]:
@@ -567,7 +603,7 @@ class CaptureService:
         with self._lock:
             if job.state == "queued":
                 job.state, job.finished = "cancelled", utc_now()
-        if job.state == "cancelled":
+        if job.state == "cancelled" and not job.deleted:
             self._store_outcome(job)
 
     def _execute(self, job: Job) -> None:
@@ -661,15 +697,19 @@ class CaptureService:
     def _store_outcome(self, job: Job) -> None:
         """Keep a failed or cancelled job's record (no frames) so a kiosk polling after a
         restart still learns why; it lists, expires and deletes like any capture."""
-        try:
-            self.store.save(job.id, lambda folder: job.to_record())
-        except (ApplianceError, OSError):
+        stored = self._store_record(job.to_record())
+        if job.deleted:  # deleted while it was being stored
+            with self._lock:
+                self._unstored.pop(job.id, None)
+            self.store.drop_pending(job.id)
+            if stored:
+                with contextlib.suppress(NotFound):
+                    self.store.delete(job.id)
+        elif not stored:
             # Typically storage_full: the small pending record may still fit, and a restart
             # stores it once there is room.
             log.warning("could not store the record of %s capture %s", job.state, job.id)
             self._keep_pending(job)
-            return
-        self.store.drop_pending(job.id)
 
     def status(self) -> dict[str, Any]:
         return {

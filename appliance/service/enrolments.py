@@ -70,9 +70,18 @@ class EnrolmentService:
             return self.view(self._refreshed(enrolment_id))
 
     def delete(self, enrolment_id: str) -> None:
-        """Remove the enrolment and every capture taken for it."""
+        """Remove the enrolment and every capture taken for it; ``RigBusy``, with nothing
+        removed, while one of them is still waiting or running."""
         with self._lock:
             record = self.store.load(enrolment_id)
+            for attempt in record["captures"]:
+                try:
+                    state = self.captures.job(attempt["capture"])["state"]
+                except NotFound:
+                    continue
+                if state not in FINAL_STATES:
+                    raise RigBusy(f"capture {attempt['capture']} of enrolment {enrolment_id} is {state}; "
+                                  "cancel it first")
             for attempt in record["captures"]:
                 try:
                     self.captures.delete(attempt["capture"])

@@ -53,6 +53,8 @@ class Job:
     frames: int = 0
     cancel_event: threading.Event = dataclasses.field(default_factory=threading.Event, repr=False)
     queued_monotonic_s: float = dataclasses.field(default_factory=time.monotonic, repr=False)
+    # Deleted while still queued (cancelled first): taken off the queue, it must not be stored.
+    deleted: bool = dataclasses.field(default=False, repr=False)
 
     def to_record(self) -> dict[str, Any]:
         return {

@@ -1,0 +1,81 @@
+"""Every job that got a 202 has one known fate, on the service without its hardware thread
+(jobs are taken off the queue by hand): a record the disk refused is still answered, a
+deleted job stays deleted, and an enrolment is deleted whole or not at all."""
+
+import pytest
+
+from appliance.commands.serve import build_store
+from appliance.config import AppConfig
+from appliance.errors import NotFound, RigBusy, StorageFull
+from appliance.service.enrolments import EnrolmentService
+from appliance.service.jobs import CaptureRequest, Job
+from appliance.storage.store import CaptureStore, new_capture_id
+from tests.conftest import SMALL_RIG, deep_merge, private_state
+from tests.inprocess_server import build_service
+
+
+@pytest.fixture
+def config(tmp_path) -> AppConfig:
+    return AppConfig(**deep_merge(SMALL_RIG, private_state(tmp_path)))
+
+
+def test_an_interrupted_job_the_disk_refuses_is_answered_and_stored_once_there_is_room(config, monkeypatch):
+    running = {**Job(id=new_capture_id(), request=CaptureRequest(label="mid-capture")).to_record(), "state": "running"}
+    build_store(config).write_pending(running)  # what a daemon killed mid-capture leaves
+    real_save = CaptureStore.save
+
+    def full(self, capture_id, write):
+        raise StorageFull("no space left on the store's filesystem")
+
+    monkeypatch.setattr(CaptureStore, "save", full)
+    service = build_service(config)
+    answered = service.job(running["id"])
+    assert (answered["state"], answered["error"]["type"], answered["label"]) == ("failed", "interrupted_by_restart",
+                                                                                  "mid-capture")
+    assert [item["id"] for item in service.list_jobs(limit=10, before=None)[0]] == [running["id"]]
+    assert service.store.pending_records()[0]["state"] == "failed"  # a later start keeps the outcome
+
+    monkeypatch.setattr(CaptureStore, "save", real_save)
+    service._retention_due()  # retention's round stores what waited in memory
+    assert service.store.record(running["id"])["error"]["type"] == "interrupted_by_restart"
+    assert service.store.pending_records() == [] and service._unstored == {}
+
+
+def test_a_job_deleted_after_its_cancel_while_queued_is_not_stored_when_it_leaves_the_queue(config):
+    service = build_service(config)
+    job = service.submit(CaptureRequest(label="changed my mind"))
+    assert service.cancel(job.id)["state"] == "cancelled"
+    service.delete(job.id)
+    with pytest.raises(NotFound):
+        service.job(job.id)
+    service._finish_unstarted(service._queue.get_nowait())  # as the hardware thread takes it off
+    with pytest.raises(NotFound):
+        service.job(job.id)
+    assert job.id not in service.store.ids() and service.store.pending_records() == []
+    assert job.id not in [item["id"] for item in service.list_jobs(limit=10, before=None)[0]]
+
+
+def test_an_enrolment_with_a_capture_waiting_is_not_deleted_at_all(config):
+    service = build_service(config)
+    assert service._open_hardware()
+    try:
+        enrolments = EnrolmentService(service)
+        enrolment = enrolments.create(subject="enrol-77", fingers=[2, 3], attempts=1)["id"]
+        first = enrolments.submit_attempt(enrolment)["id"]
+        service._execute(service._queue.get_nowait())
+        assert service.job(first)["state"] == "succeeded"
+        second = enrolments.submit_attempt(enrolment)["id"]
+        with pytest.raises(RigBusy, match=f"capture {second} of enrolment {enrolment} is queued"):
+            enrolments.delete(enrolment)
+        assert service.job(first)["state"] == "succeeded" and first in service.store.ids()
+        fingers = enrolments.get(enrolment)["fingers"]
+        assert [[a["capture"] for a in finger["captures"]] for finger in fingers] == [[first], [second]]
+        assert fingers[0]["best"]["capture"] == first
+        service.cancel(second)
+        enrolments.delete(enrolment)
+        with pytest.raises(NotFound):
+            enrolments.get(enrolment)
+        assert first not in service.store.ids()
+    finally:
+        service._close_hardware()
+        service.pipeline.stop()
