@@ -7,6 +7,7 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -50,6 +51,22 @@ def test_on_holds_the_led_then_switches_everything_off(run, emulator) -> None:
     last_set_led = max(index for index, command in enumerate(executed) if command is Command.SET_LED)
     assert Command.ALL_OFF in executed[last_set_led:]
     assert emulator.lit() == {}
+
+
+def test_on_says_when_the_led_could_not_be_confirmed_off_and_fails(run, emulator) -> None:
+    # The controller stops answering while the LED is held on (it still hears the host).
+    threading.Timer(0.1, lambda: setattr(emulator.faults, "drop_all_replies", True)).start()
+    code, out, err = run("leds", "--port", emulator.port, "on", "1", "--for-s", "0.8")
+    assert code == 1 and "LED 1 on" in out and "LED 1 off" not in out
+    assert "LED 1 may still be on" in err
+    assert emulator.lit() == {}  # the link's blind ALL_OFF when it went down reached it
+
+
+@pytest.mark.parametrize("hold", ["-1", "nan", "0"])
+def test_a_hold_that_is_no_duration_is_refused_before_any_led_is_on(run, emulator, hold) -> None:
+    code, _, err = run("leds", "--port", emulator.port, "on", "1", "--for-s", hold)
+    assert code == 2 and "--for-s must be a number of seconds above 0" in err
+    assert Command.SET_LED not in emulator.firmware.executed
 
 
 def test_a_led_that_does_not_exist_is_bad_input(run, emulator) -> None:

@@ -271,6 +271,18 @@ def test_a_silent_controller_is_reopened_once_it_answers_again(controller, emula
     assert _counters(controller)["reconnects"] == 1
 
 
+def test_a_controller_that_hears_but_stops_answering_is_told_to_switch_off(controller, emulator) -> None:
+    # Its replies are lost but it still executes: the reconnection attempts' frames would
+    # keep its watchdog from tripping, so the host switches the LEDs off blind when the
+    # link goes down.
+    controller.set_led(2, 1.0)
+    emulator.faults.drop_all_replies = True
+    wait_until(lambda: controller.status()["link"] in ("down", "reconnecting"))
+    assert emulator.lit() == {}
+    time.sleep(2 * WATCHDOG_S)  # and it stays off while the host keeps trying to reconnect
+    assert emulator.lit() == {}
+
+
 def test_status_reads_faults_and_temperature(controller, emulator) -> None:
     controller.set_led(2, 1.0)
     described = controller.read_status()

@@ -7,11 +7,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from collections.abc import Callable
 
 from appliance.config import AppConfig
-from appliance.errors import BadInput
+from appliance.errors import BadInput, ControllerUnavailable, HardwareError
 from appliance.hardware.interfaces import LedController, monotonic_s
 
 
@@ -83,6 +84,8 @@ def _hold_on(controller: LedController, led: int, level: float, hold_s: float | 
         raise BadInput(f"LED {led} does not exist: this controller has LEDs 1 to {controller.led_count}")
     if not 0 < level <= 1:
         raise BadInput(f"--level must be in (0, 1], got {level}")
+    if hold_s is not None and not (math.isfinite(hold_s) and hold_s > 0):
+        raise BadInput(f"--for-s must be a number of seconds above 0, got {hold_s}")
     sent_s = monotonic_s()
     acknowledged_s = controller.set_led(led, level)
     until = "for {:g} s".format(hold_s) if hold_s is not None else "until Ctrl-C"
@@ -96,7 +99,12 @@ def _hold_on(controller: LedController, led: int, level: float, hold_s: float | 
                 time.sleep(3600)
     except KeyboardInterrupt:
         pass
-    # Leaving the with-block closes the controller, which switches every LED off.
+    try:
+        controller.all_off()
+    except HardwareError as exc:
+        raise ControllerUnavailable(
+            f"LED {led} may still be on: the controller did not acknowledge switching it off ({exc.detail}); "
+            "its watchdog switches every LED off a second after the last frame it hears") from None
     print(f"LED {led} off")
 
 

@@ -20,6 +20,7 @@ from firmware_protocol import (
     PROTOCOL_MINOR,
     Ack,
     Alive,
+    AllOff,
     ErrorCode,
     GetInfo,
     Heartbeat,
@@ -261,9 +262,20 @@ class ControllerLink:
     def _lose(self, reason: str) -> None:
         if self.state is LinkState.UP:
             log.warning("LED controller link down: %s", reason)
+            self._blind_all_off()
         self.state = LinkState.DOWN
         self.last_error = reason
         self.transport.close()
+
+    def _blind_all_off(self) -> None:
+        """ALL_OFF written without waiting for a reply. A controller whose replies stopped
+        may still hear the host (a broken reply line), and then the reconnection attempts'
+        frames keep its watchdog from ever switching the LEDs off."""
+        self._seq = (self._seq + 1) & 0xFF
+        try:
+            self.transport.write(DELIMITER + encode_message(self._seq, AllOff()))
+        except (TransportLost, OSError):
+            pass  # the line is gone too: the watchdog switches them off
 
     def _note_reboot(self, evidence: str) -> None:
         self.counters.reboots += 1
