@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 from led_helpers import FAST_LINK, WATCHDOG_S, wait_until
 
@@ -98,6 +100,21 @@ def test_unplug_fails_the_command_and_the_link_reconnects_on_replug() -> None:
         controller.set_led(1, 1.0)
         assert device.lit() == {1: 0xFFFF}
         assert controller.status()["counters"]["reconnects"] == 1
+
+
+def test_a_device_that_never_stops_sending_fails_to_open_in_bounded_time() -> None:
+    class Chattering(FakeHidApi):
+        def device(self):
+            handle = super().device()
+            handle.read = lambda size, timeout_ms: [1, 2, 3] + [0] * (size - 3)  # noise, every read
+            return handle
+
+    api = Chattering(FakeHidDevice(VID, PID, identity=FirmwareIdentity(led_count=4)))
+    controller = _controller(api)
+    started = time.monotonic()
+    with pytest.raises((ControllerTimeout, ControllerUnavailable), match="GET_INFO"):
+        controller.open()
+    assert time.monotonic() - started < 2.0
 
 
 def test_hid_devices_are_listed_with_ids_and_serials() -> None:

@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import sys
+import time
 from types import ModuleType
 from typing import Any
 
 from appliance.hardware.protocol_leds.transport import Transport, TransportLost
+
+# Stale input is discarded for at most this long before a handshake.
+DISCARD_MAX_S = 0.1
 
 
 def default_hid_api() -> ModuleType:
@@ -94,7 +98,10 @@ class HidTransport(Transport):
         return report
 
     def discard_input(self) -> None:
-        while self.read(0.001):
+        # What a previous session left is a few reports; a device that keeps sending is not
+        # waited out here (its noise is dropped by the handshake, which then times out).
+        deadline = time.monotonic() + DISCARD_MAX_S
+        while self.read(0.001) and time.monotonic() < deadline:
             pass
 
     def _require_open(self) -> Any:
