@@ -3,6 +3,7 @@
 import contextlib
 import io
 import json
+import shutil
 
 import nistitl
 import pytest
@@ -76,3 +77,38 @@ def test_export_refuses_bad_input_with_exit_2(results, capsys):
         appliance("export", str(folder / "res"), "--format", "jpeg", "--out", str(folder / "other.jpeg"))
     assert exited.value.code == 2
     assert not (folder / "other.wsq").exists() and not (folder / "other.jpeg").exists()
+
+
+@pytest.mark.parametrize("change, names", [
+    (lambda summary: [], "result.json must hold an object"),
+    (lambda summary: {**summary, "quality": "high"}, "quality must be an object"),
+    (lambda summary: {**summary, "finger": [1]}, "finger must be a finger position 0-10"),
+    (lambda summary: {**summary, "finger": 1e400}, "finger must be a finger position 0-10"),
+    (lambda summary: {**summary, "quality": {**summary["quality"], "nfiq2": -5}}, "quality.nfiq2 must be a score"),
+    (lambda summary: {**summary, "quality": {**summary["quality"], "nfiq2": "x"}}, "quality.nfiq2 must be a score"),
+    (lambda summary: {**summary, "subject": "a\u001db\u001ec|d"}, "subject must be 1-64 characters"),
+])
+def test_export_refuses_a_results_folder_it_did_not_write_naming_what_is_wrong(results, capsys, tmp_path, change, names):
+    folder, appliance, _ = results
+    copied = tmp_path / "res"
+    shutil.copytree(folder / "res", copied)
+    summary = json.loads((copied / "result.json").read_text())
+    (copied / "result.json").write_text(json.dumps(change(summary)))
+    for fmt in ("an2", "iso19794-4"):
+        assert appliance("export", str(copied), "--format", fmt, "--out", str(tmp_path / f"out.{fmt}")) == 2
+        assert names in capsys.readouterr().err
+    assert not list(tmp_path.glob("out.*"))
+
+
+def test_export_refuses_a_folder_name_or_out_path_it_cannot_use(results, capsys, tmp_path):
+    folder, appliance, _ = results
+    forged = tmp_path / "r_tcn\x1d9.999:EVIL"
+    shutil.copytree(folder / "res", forged)
+    assert appliance("export", str(forged), "--format", "an2", "--out", str(tmp_path / "x.an2")) == 2
+    assert "control number may not hold control characters" in capsys.readouterr().err
+    assert appliance("export", str(folder / "res"), "--format", "an2", "--source-file", "cap\x1d14.999:E.zip",
+                     "--out", str(tmp_path / "x.an2")) == 2
+    assert "may not hold control characters" in capsys.readouterr().err
+    assert appliance("export", str(folder / "res"), "--format", "wsq", "--out", str(tmp_path / "none/x.wsq")) == 2
+    assert "is not a folder" in capsys.readouterr().err
+    assert not (tmp_path / "x.an2").exists()

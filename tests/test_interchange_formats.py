@@ -107,6 +107,20 @@ def test_an2_parses_back_with_consistent_mandatory_fields(fingerprint):
         assert record.DATA == wsq
 
 
+@pytest.mark.parametrize("where", ["control_number", "subject", "source_file", "serial"])
+def test_an2_refuses_a_text_with_a_separator_that_would_forge_fields(fingerprint, where):
+    forged = "x\x1d9.999:EVIL\x1c"
+    when = dt.datetime(2026, 12, 16, 7, 30, tzinfo=dt.timezone.utc)
+    finger = an2.FingerImage(finger=2, wsq=b"wsq", width=10, height=10, quality=55, captured_utc=when,
+                             source_file=forged if where == "source_file" else "cap.zip")
+    header = an2.TransactionHeader(control_number=forged if where == "control_number" else "T-1",
+                                   originating_agency="KIOSK1", destination_agency="AFIS", transaction_type="CAR",
+                                   device=an2.Device("make", "model", forged if where == "serial" else "serial-9"),
+                                   subject=forged if where == "subject" else None, created_utc=when)
+    with pytest.raises(BadInput, match="may not hold control characters"):
+        an2.transaction(header, [finger])
+
+
 def test_fingers_and_subjects():
     assert finger_position("right_index") == 2 and finger_position(10) == 10 and finger_name(6) == "left_thumb"
     for bad in (11, -1, "thumb", True, 2.0):

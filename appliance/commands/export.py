@@ -32,6 +32,8 @@ def _reader(folder: Path, prefix: str, cipher):
             data = (folder / relative).read_bytes()
         except FileNotFoundError:
             raise NotFound(f"{folder} has no {relative}") from None
+        except OSError as exc:  # a folder where a file should be, no permission, ...
+            raise BadInput(f"{folder / relative} cannot be read: {exc.strerror or exc}") from None
         return cipher.decrypt(data, relative) if cipher else data
     return read
 
@@ -44,6 +46,8 @@ def run(args: argparse.Namespace, config_loader) -> int:
 
     if args.out.exists():
         raise BadInput(f"{args.out} exists already; choose a new file")
+    if not args.out.parent.is_dir():
+        raise BadInput(f"{args.out.parent} is not a folder; --out must name a file in an existing folder")
     folder: Path = args.folder
     config = config_loader()
     if (folder / RECORD_FILE).is_file() and (folder / "results").is_dir():
@@ -60,6 +64,8 @@ def run(args: argparse.Namespace, config_loader) -> int:
         raise BadInput(f"{folder} is neither a results folder (result.json) nor a stored capture (results/, job.json)")
     try:
         stored = read_print(read, source_file=source_file, captured_utc=captured)
+    except BadInput as exc:
+        raise BadInput(f"{folder}: {exc.detail}") from None
     except (ValueError, KeyError) as exc:
         raise BadInput(f"{folder}: unreadable result ({exc})") from None
     if args.format == "iso19794-2":

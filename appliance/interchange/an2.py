@@ -26,6 +26,7 @@ import datetime as dt
 
 import nistitl
 
+from appliance.errors import BadInput
 from appliance.interchange.fingers import finger_position
 
 MEDIA_TYPE = "application/octet-stream"
@@ -94,10 +95,26 @@ def _type14(index: int, finger: FingerImage, header: TransactionHeader) -> nisti
     return record
 
 
+def _check_text(name: str, value: str) -> None:
+    """``BadInput`` if ``value`` holds a control character: the four separators (0x1C-0x1F)
+    end fields and records, so one inside a value would forge the fields after it."""
+    if any(ord(character) < 0x20 or ord(character) == 0x7F for character in value):
+        raise BadInput(f"{name} may not hold control characters (ANSI/NIST-ITL separators among them)", field=name)
+
+
 def transaction(header: TransactionHeader, fingers: list[FingerImage]) -> bytes:
-    """The transaction's bytes: Type-1, Type-2 (with a subject), one Type-14 per finger."""
+    """The transaction's bytes: Type-1, Type-2 (with a subject), one Type-14 per finger.
+
+    Raises ``BadInput`` naming a text that holds a control character."""
     if not fingers:
         raise ValueError("a transaction needs at least one finger")
+    texts = {"control number": header.control_number, "originating agency": header.originating_agency,
+             "destination agency": header.destination_agency, "transaction type": header.transaction_type,
+             "device make": header.device.make, "device model": header.device.model,
+             "device serial": header.device.serial, "subject": header.subject or ""}
+    texts.update({f"source file of finger {finger.finger}": finger.source_file for finger in fingers})
+    for name, value in texts.items():
+        _check_text(name, value)
     message = nistitl.Message()
     type1 = message[0]
     type1.VER = VERSION

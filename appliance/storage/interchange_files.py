@@ -16,7 +16,7 @@ import numpy as np
 from appliance.config import InterchangeConfig
 from appliance.errors import BadInput, NotFound
 from appliance.interchange import an2, iso19794_4, nbis_engine
-from appliance.interchange.fingers import finger_name
+from appliance.interchange.fingers import check_subject, finger_name
 from appliance.interchange.wsq import MEDIA_TYPE as WSQ_MEDIA_TYPE
 from appliance.interchange.wsq import encode_wsq
 from appliance.storage import formats
@@ -48,21 +48,47 @@ class StoredPrint:
 
 
 def read_print(read: Reader, *, source_file: str, captured_utc: dt.datetime) -> StoredPrint:
-    """The print of a results folder; ``source_file`` names the file with its raw frames."""
-    summary: dict[str, Any] = json.loads(read("result.json"))
+    """The print of a results folder; ``source_file`` names the file with its raw frames.
+
+    A folder on disk is outside input (``appliance export``): ``BadInput`` names what in
+    ``result.json`` or ``fingerprint.png`` is not what the pipeline writes."""
+    try:
+        summary = json.loads(read("result.json"))
+    except ValueError:
+        raise BadInput("result.json is not JSON") from None
+    if not isinstance(summary, dict):
+        raise BadInput("result.json must hold an object")
     try:
         png = read("fingerprint.png")
     except NotFound:
         raise NotFound("this result has no 500 ppi print (the capture had no pixel pitch)") from None
     quality = summary.get("quality") or {}
+    if not isinstance(quality, dict):
+        raise BadInput("result.json: quality must be an object")
+    finger, nfiq2 = summary.get("finger", 0), quality.get("nfiq2")
+    if not _is_int(finger) or not 0 <= finger <= 10:
+        raise BadInput(f"result.json: finger must be a finger position 0-10, got {finger!r:.40}")
+    if nfiq2 is not None and not (_is_int(nfiq2) and 0 <= nfiq2 <= 100):
+        raise BadInput(f"result.json: quality.nfiq2 must be a score 0-100 or null, got {nfiq2!r:.40}")
+    subject = summary.get("subject")
+    try:
+        image = formats.decode_png(png, what="fingerprint.png")
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    if image.dtype != np.uint8 or image.ndim != 2:
+        raise BadInput(f"fingerprint.png must be 8-bit greyscale, got {image.dtype} with shape {image.shape}")
     return StoredPrint(
-        image=formats.decode_png(png, what="fingerprint.png"),
-        finger=int(summary.get("finger", 0)),
-        subject=summary.get("subject"),
-        quality=nbis_engine.record_quality(quality.get("nfiq2"), attempted=bool(quality.get("nfiq2_attempted"))),
+        image=image,
+        finger=finger,
+        subject=None if subject is None else check_subject(subject),
+        quality=nbis_engine.record_quality(nfiq2, attempted=bool(quality.get("nfiq2_attempted"))),
         captured_utc=captured_utc,
         source_file=source_file,
     )
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def fingerprint_bytes(stored: StoredPrint, fmt: str, identity: InterchangeConfig) -> bytes:
