@@ -140,3 +140,38 @@ def test_api_refuses_reports_and_removes_a_calibration(small_config):
         assert wait_for_status(client, healthy=True)["installed"] is None
         job = wait_for_job(client, client.post("/v1/captures", json={}).headers["location"])
         assert job["state"] == "succeeded", job
+
+
+def _nested(levels: int) -> list:
+    value: list = []
+    for _ in range(levels):
+        value = [value]
+    return value
+
+
+def _npz_base64() -> str:
+    buffer = io.BytesIO()
+    np.savez(buffer, gain=np.ones(SHAPE, np.float32))
+    return base64.b64encode(buffer.getvalue()).decode()
+
+
+@pytest.mark.parametrize("change, gain_maps, names", [
+    ({"x": _nested(600)}, None, "nests deeper than 16 levels"),
+    ({"leds": [{"led": 1, "gain": "gain_led1.npy"}]}, {"gain_led1": "npz"}, "is an .npz archive, not an .npy array"),
+    ({"lens": {"camera_matrix": [[0, 0, 0], [0, 0, 0], [0, 0, 0]], "distortion": [0, 0, 0, 0, 0]}}, None,
+     "camera matrix is not a camera's"),
+    ({"leds": [{"led": 2, "position_mm": [1e308, 1e308, 1e308]}]}, None, "more than 1000 mm"),
+    ({"leds": [{"led": 2, "relative_intensity": 1e-320}]}, None, "relative intensity 1e-320 is outside 0.001-1000"),
+    ({"created_utc": "yesterday"}, None, "created_utc 'yesterday' is not an ISO 8601 instant"),
+    ({"leds": [{"led": 9, "relative_intensity": 1.0}]}, None, "LED 9 is not on this ring of 7"),
+])
+def test_an_impossible_calibration_is_refused_and_nothing_is_installed(small_config, change, gain_maps, names):
+    document = {"format": "fingerprint-calibration", "version": 1, "created_utc": "2026-12-12T10:00:00Z",
+                "leds": [], **change}
+    maps = {name: _npz_base64() for name in gain_maps} if gain_maps else {}
+    with serving(build_service(small_config)) as base, httpx.Client(base_url=base, timeout=30) as client:
+        refused = client.put("/v1/calibration", json={"document": document, "gain_maps": maps})
+        assert refused.status_code == 422 and refused.json()["type"].endswith("/invalid_calibration"), refused.text
+        assert names in refused.json()["detail"]
+        assert client.get("/v1/calibration").status_code == 404
+        assert client.get("/v1/status").json()["calibration"]["healthy"] is True

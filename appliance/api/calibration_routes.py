@@ -27,6 +27,9 @@ def get_calibration(request: Request) -> dict:
                     "invalid_calibration if it would make captures fail")
 def put_calibration(body: CalibrationBody, request: Request) -> dict:
     service = request.app.state.service
+    document = body.document.model_dump()
+    if _deeper_than(document, MAX_DOCUMENT_DEPTH):  # its unknown fields are kept, and served back
+        raise InvalidCalibration(f"the calibration document nests deeper than {MAX_DOCUMENT_DEPTH} levels")
     gain_maps = {}
     for name, encoded in body.gain_maps.items():
         try:
@@ -34,7 +37,24 @@ def put_calibration(body: CalibrationBody, request: Request) -> dict:
         except (binascii.Error, ValueError):
             raise InvalidCalibration(f"gain map {name} is not valid base64") from None
         gain_maps[name] = parse_gain_map(name, data, service.camera.shape)
-    return service.install_calibration(body.document.model_dump(), gain_maps)
+    return service.install_calibration(document, gain_maps)
+
+
+# A calibration record nests four levels (leds, an LED, its position); fields of newer
+# records are kept as they come, so an unknown field could nest past what serialises.
+MAX_DOCUMENT_DEPTH = 16
+
+
+def _deeper_than(value, levels: int) -> bool:
+    """Whether JSON ``value`` nests lists and objects more than ``levels`` deep (level by
+    level, not recursively: the nesting is the caller's)."""
+    layer = [value]
+    for _ in range(levels + 1):
+        layer = [inner for item in layer if isinstance(item, (dict, list))
+                 for inner in (item.values() if isinstance(item, dict) else item)]
+        if not layer:
+            return False
+    return True
 
 
 @router.delete("/v1/calibration", status_code=204, dependencies=[requires("operator")], responses=problems(404),

@@ -4,6 +4,7 @@ settings, and the frames and gain maps corrected by the capture's calibration.""
 
 from __future__ import annotations
 
+import datetime as dt
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -51,11 +52,13 @@ def calibration_problems(record: CalibrationRecord, config: AppConfig) -> list[s
         return [f"it was made at {record.image_shape[1]}x{record.image_shape[0]} pixels, "
                 f"the camera gives {shape[1]}x{shape[0]}"]
     led_numbers = list(range(1, config.rig.leds.count + 1))
+    problems = _record_problems(record, len(led_numbers))
+    if problems:  # what follows applies the record, which these would break
+        return problems
     try:
         gains = calibrated_gains(record, led_numbers, shape)
     except BadInput as exc:
         return [exc.detail]
-    problems = []
     for number, gain in zip(led_numbers, gains):
         bad = ~(np.isfinite(gain) & (gain > 0))
         if bad.any():
@@ -67,6 +70,39 @@ def calibration_problems(record: CalibrationRecord, config: AppConfig) -> list[s
             problems.append(f"LED {number} is placed at {np.round(vector, 3).tolist()}, not above the reference plane")
         if not (np.isfinite(intensity) and intensity > 0):
             problems.append(f"LED {number}'s intensity is {intensity}")
+    return problems
+
+
+# Past these an LED is not where a fingerprint rig's ring can be, or no longer a light.
+MAX_LED_DISTANCE_MM = 1000.0
+RELATIVE_INTENSITY_RANGE = (1e-3, 1e3)
+
+
+def _record_problems(record: CalibrationRecord, led_count: int) -> list[str]:
+    """What in the record itself is impossible for this ring: its date, LEDs it lacks,
+    LEDs out of reach or without light, a lens matrix that is no camera's."""
+    problems = []
+    try:
+        dt.datetime.fromisoformat(record.created_utc.replace("Z", "+00:00"))
+    except (AttributeError, ValueError):
+        problems.append(f"created_utc {record.created_utc!r:.40} is not an ISO 8601 instant")
+    for number, led in sorted(record.leds.items()):
+        if not 1 <= number <= led_count:
+            problems.append(f"LED {number} is not on this ring of {led_count}")
+        with np.errstate(over="ignore"):
+            distance_mm = None if led.position_mm is None else float(np.linalg.norm(led.position_mm))
+        if distance_mm is not None and not distance_mm <= MAX_LED_DISTANCE_MM:
+            problems.append(f"LED {number} is placed {distance_mm:.3g} mm from the camera, "
+                            f"more than {MAX_LED_DISTANCE_MM:g} mm")
+        low, high = RELATIVE_INTENSITY_RANGE
+        if led.relative_intensity is not None and not low <= led.relative_intensity <= high:
+            problems.append(f"LED {number}'s relative intensity {led.relative_intensity:.3g} is outside {low:g}-{high:g}")
+    if record.camera_matrix is not None:
+        matrix = np.asarray(record.camera_matrix, dtype=float)
+        focal = matrix[0, 0], matrix[1, 1]
+        if not (min(focal) > 0 and matrix[1, 0] == matrix[2, 0] == matrix[2, 1] == 0 and matrix[2, 2] == 1):
+            problems.append("the lens' camera matrix is not a camera's ([[fx, s, cx], [0, fy, cy], [0, 0, 1]] "
+                            "with fx and fy above 0)")
     return problems
 
 

@@ -43,6 +43,8 @@ def parse_gain_map(name: str, data: bytes, shape: tuple[int, int]) -> np.ndarray
         array = np.load(io.BytesIO(data), allow_pickle=False)
     except (ValueError, OSError, EOFError):
         raise InvalidCalibration(f"gain map {name} is not an .npy array") from None
+    if not isinstance(array, np.ndarray):  # np.load opens an .npz archive as well
+        raise InvalidCalibration(f"gain map {name} is an .npz archive, not an .npy array")
     if array.shape != shape:
         raise InvalidCalibration(f"gain map {name} is {array.shape}; the camera gives {shape}")
     if not np.issubdtype(array.dtype, np.floating) or not np.all(np.isfinite(array)) or not np.all(array > 0):
