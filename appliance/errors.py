@@ -162,6 +162,14 @@ class StorageFull(ApplianceError):
     status = 507
 
 
+class StorageUnavailable(ApplianceError):
+    """The store cannot be written (read-only, no permission, its folder gone)."""
+
+    problem_type = "storage_unavailable"
+    title = "Storage unavailable"
+    status = 503
+
+
 class QueueTimeout(ApplianceError):
     """A capture waited longer than ``capture.queue_timeout_s`` for the rig."""
 

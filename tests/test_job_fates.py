@@ -2,11 +2,14 @@
 (jobs are taken off the queue by hand): a record the disk refused is still answered, a
 deleted job stays deleted, and an enrolment is deleted whole or not at all."""
 
+import os
+import subprocess
+
 import pytest
 
 from appliance.commands.serve import build_store
 from appliance.config import AppConfig
-from appliance.errors import NotFound, RigBusy, StorageFull
+from appliance.errors import NotFound, RigBusy, StorageFull, StorageUnavailable
 from appliance.service.enrolments import EnrolmentService
 from appliance.service.jobs import CaptureRequest, Job
 from appliance.storage.store import CaptureStore, new_capture_id
@@ -79,3 +82,47 @@ def test_an_enrolment_with_a_capture_waiting_is_not_deleted_at_all(config):
     finally:
         service._close_hardware()
         service.pipeline.stop()
+
+
+@pytest.fixture
+def remountable(tmp_path):
+    """A small tmpfs that the test can remount read-only under a running service."""
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root (CI runs as root)")
+    mount_point = tmp_path / "store-fs"
+    mount_point.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(mount_point)], check=True)
+    try:
+        yield mount_point
+    finally:
+        subprocess.run(["umount", str(mount_point)], check=True)
+
+
+def test_a_store_remounted_read_only_is_storage_unavailable_not_an_internal_error(tmp_path, remountable):
+    config = AppConfig(**deep_merge(deep_merge(SMALL_RIG, private_state(tmp_path)),
+                                    {"store": {"path": str(remountable / "store"), "min_free_bytes": 0}}))
+    service = build_service(config)
+    assert service._open_hardware()
+    subprocess.run(["mount", "-o", "remount,ro", str(remountable)], check=True)
+    try:
+        with pytest.raises(StorageUnavailable, match="Read-only file system"):
+            service.submit(CaptureRequest())
+        job = Job(id=new_capture_id(), request=CaptureRequest())
+        service._execute(job)
+        assert (job.state, job.error["type"]) == ("failed", "storage_unavailable"), job.error
+        assert service.rig_state == "idle"
+    finally:
+        subprocess.run(["mount", "-o", "remount,rw", str(remountable)], check=True)
+        service._close_hardware()
+        service.pipeline.stop()
+
+
+def test_a_store_whose_folder_vanished_is_storage_unavailable(config):
+    service = build_service(config)
+    moved = service.store.root.with_name("moved-away")
+    service.store.root.rename(moved)
+    with pytest.raises(StorageUnavailable, match="cannot be listed"):
+        service.list_jobs(limit=10, before=None)
+    with pytest.raises(StorageUnavailable):
+        service.submit(CaptureRequest())
+    moved.rename(service.store.root)

@@ -11,7 +11,7 @@ import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
-from appliance.errors import BadInput, StorageFull
+from appliance.errors import BadInput, StorageFull, StorageUnavailable
 
 TEMP_PREFIX = ".incomplete-"
 
@@ -113,19 +113,20 @@ def atomic_folder(final: Path) -> Iterator[Path]:
     final = Path(final)
     if final.exists():
         raise FileExistsError(f"{final} exists already")
-    final.parent.mkdir(parents=True, exist_ok=True)
     temporary = final.parent / f"{TEMP_PREFIX}{final.name}-{uuid.uuid4().hex[:8]}"
-    temporary.mkdir()
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        temporary.mkdir()
+    except OSError as exc:
+        raise _storage_error(exc, final.parent, final.name) from exc
     try:
         yield temporary
         _fsync_tree(temporary)
         os.rename(temporary, final)
     except OSError as exc:
-        full = _out_of_space(exc, final.parent)
+        error = _storage_error(exc, final.parent, final.name)
         shutil.rmtree(temporary, ignore_errors=True)
-        if full:
-            raise StorageFull(f"no space left to store {final.name}") from exc
-        raise
+        raise error from exc
     except BaseException:
         shutil.rmtree(temporary, ignore_errors=True)
         raise
@@ -146,8 +147,16 @@ def write_file_atomically(path: Path, data: bytes) -> None:
         os.replace(temporary, path)
         _fsync_folder(path.parent)
     except OSError as exc:
-        full = _out_of_space(exc, path.parent)
-        temporary.unlink(missing_ok=True)
-        if full:
-            raise StorageFull(f"no space left to store {path.name}") from exc
-        raise
+        error = _storage_error(exc, path.parent, path.name)
+        with contextlib.suppress(OSError):
+            temporary.unlink(missing_ok=True)
+        raise error from exc
+
+
+def _storage_error(exc: OSError, folder: Path, name: str) -> StorageFull | StorageUnavailable:
+    """What a failed write of ``name`` into ``folder`` tells a client: a full disk, or a
+    store that cannot be written (read-only, no permission, gone), with the OS's reason.
+    Called before the write's leftovers are removed (see ``_out_of_space``)."""
+    if _out_of_space(exc, folder):
+        return StorageFull(f"no space left to store {name}")
+    return StorageUnavailable(f"cannot store {name} in {folder}: {exc.strerror or exc}")

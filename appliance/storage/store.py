@@ -31,7 +31,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from appliance.errors import NotFound, StorageFull
+from appliance.errors import NotFound, StorageFull, StorageUnavailable
 from appliance.storage.atomic import TEMP_PREFIX, atomic_folder, write_file_atomically
 from appliance.storage.encryption import FileCipher
 
@@ -132,7 +132,10 @@ class CaptureStore:
 
     def ids(self) -> list[str]:
         """Every complete capture, newest first."""
-        names = (p.name for p in self.root.iterdir() if CAPTURE_ID.fullmatch(p.name) and p.is_dir())
+        try:
+            names = [p.name for p in self.root.iterdir() if CAPTURE_ID.fullmatch(p.name) and p.is_dir()]
+        except OSError as exc:  # the store's folder gone or unreadable
+            raise StorageUnavailable(f"the store {self.root} cannot be listed: {exc.strerror or exc}") from None
         return sorted(names, reverse=True)
 
     def record(self, capture_id: str) -> dict[str, Any]:
@@ -166,7 +169,10 @@ class CaptureStore:
 
     # -- writing ----------------------------------------------------------------
     def _check_free_space(self, capture_id: str) -> None:
-        free = shutil.disk_usage(self.root).free
+        try:
+            free = shutil.disk_usage(self.root).free
+        except OSError as exc:
+            raise StorageUnavailable(f"the store {self.root} is not there: {exc.strerror or exc}") from None
         if free < self.retention.min_free_bytes:
             raise StorageFull(
                 f"only {free // 1024**2} MiB free under the store; {capture_id} was not stored"
@@ -200,7 +206,10 @@ class CaptureStore:
         A full disk raises ``StorageFull``.
         """
         path = self._pending_path(record["id"])
-        self.pending.mkdir(exist_ok=True)
+        try:
+            self.pending.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise StorageUnavailable(f"cannot keep job records in {self.pending}: {exc.strerror or exc}") from None
         data = json.dumps(record).encode("utf-8")
         if self.cipher:
             data = self.cipher.encrypt(data, path.relative_to(self.root).as_posix())
