@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import reprlib
 import types
 import typing
 from collections.abc import Mapping
@@ -624,7 +625,45 @@ def _read_yaml(text: str, source: str) -> dict[str, Any]:
         return {}
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: the top level must be a mapping of sections, not {type(data).__name__}")
+    for key in data:
+        if not isinstance(key, str):
+            raise ConfigError(f"{source}: section names are text, got {_shown(key)}")
+    if _more_values_than(data, MAX_CONFIG_VALUES):
+        raise ConfigError(f"{source}: the configuration expands to more than {MAX_CONFIG_VALUES} values "
+                          "(YAML aliases repeating each other?)")
     return data
+
+
+# The packaged file holds a few hundred values. YAML aliases share what they repeat, so a
+# few lines can stand for billions of values that validation would then visit one by one.
+MAX_CONFIG_VALUES = 100_000
+
+
+def _more_values_than(data: Any, limit: int) -> bool:
+    """Whether ``data`` (lists and mappings, shared parts counted each time they appear)
+    holds more than ``limit`` values; it stops counting there."""
+    waiting, counted = [data], 0
+    while waiting:
+        value = waiting.pop()
+        counted += 1
+        if counted > limit:
+            return True
+        if isinstance(value, dict):
+            waiting.extend(value.values())
+        elif isinstance(value, list):
+            waiting.extend(value)
+    return False
+
+
+# A value in an error message is shown this short: it may be a whole section, or huge.
+_SHORT = reprlib.Repr()
+_SHORT.maxstring = _SHORT.maxother = 60
+_SHORT.maxlist = _SHORT.maxdict = 6
+_SHORT.maxlevel = 3
+
+
+def _shown(value: Any) -> str:
+    return _SHORT.repr(value)
 
 
 ENVIRONMENT_PREFIX = "APPLIANCE_"
@@ -705,7 +744,7 @@ def _describe(error: dict[str, Any]) -> str:
     if error["type"] == "extra_forbidden":
         return f"{key}: unknown key"
     value = error.get("input")
-    return f"{key} = {value!r}: {error['msg']}"
+    return f"{key} = {_shown(value)}: {error['msg']}"
 
 
 def load_config(explicit: str | os.PathLike[str] | None = None) -> tuple[AppConfig, str]:

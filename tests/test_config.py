@@ -88,6 +88,31 @@ def test_not_yaml_mapping(tmp_path):
         load_config(path)
 
 
+def test_aliases_that_expand_to_billions_of_values_are_refused_at_once(tmp_path):
+    lines = ['a: &a ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    lines += [f"{b}: &{b} [{', '.join([f'*{a}'] * 9)}]" for a, b in zip("abcdefgh", "bcdefghi")]
+    path = tmp_path / "bomb.yaml"
+    path.write_text("\n".join(lines) + "\napi: {port: *i}\n")  # 9**9 values
+    with pytest.raises(ConfigError, match="expands to more than 100000 values"):
+        load_config(path)
+
+
+@pytest.mark.parametrize("text", ["1: 2\n", "true: {}\n", "~: {}\n"])
+def test_a_section_name_that_is_not_text_is_named(tmp_path, text):
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match="section names are text"):
+        load_config(path)
+
+
+def test_a_huge_wrong_value_is_shown_short(write_config):
+    path = write_config({"simulator": {"ridge_period_range_mm": list(range(50_000))}})
+    with pytest.raises(ConfigError) as error:
+        load_config(path)
+    assert "simulator.ridge_period_range_mm = [0, 1, 2, 3, 4, 5, ...]" in error.value.detail
+    assert len(error.value.detail) < 2000
+
+
 def test_cli_reports_bad_config_without_traceback(write_config):
     path = write_config({"api": {"port": "many"}})
     done = subprocess.run(
