@@ -90,6 +90,16 @@ def test_a_given_mask_too_small_for_a_finger_is_bad_input(default_capture):
                     mask=strip)
 
 
+def test_a_given_mask_of_the_whole_frame_is_reconstructed_not_a_crash(default_capture):
+    # A DiLiGenT folder's all-white mask.png: no background, so no edge to measure the
+    # finger's half-width from (a kernel of billions of pixels was asked for).
+    _, ambient, frames, lights, _ = default_capture
+    whole = np.ones(frames.shape[1:], bool)
+    result = reconstruct(frames, lights, bit_depth=10, ambient=ambient, pixel_pitch_mm=AppConfig().rig.pixel_pitch_mm,
+                         mask=whole)
+    assert result.mask.all() and np.isfinite(result.depth).all()
+
+
 def test_mask_keeps_dark_skin_on_a_rolled_finger():
     # Mottled skin (30 % albedo variation) on a finger rolled by 8°: Otsu's threshold
     # alone lost a tenth of the moderately sloping skin and two thirds of the steep.

@@ -56,7 +56,9 @@ def deepest_point(region: np.ndarray, *, step: int = 4) -> tuple[tuple[int, int]
     _, radius, _, (x, y) = cv2.minMaxLoc(cv2.distanceTransform(coarse, cv2.DIST_L2, 3))
     if radius <= 0:
         raise FingerNotDetected("no finger detected: nothing stands out from the background")
-    return (x * step, y * step), step * radius
+    # A region without background (a given mask of the whole frame) has no edge at all:
+    # its largest disc is the frame's.
+    return (x * step, y * step), min(step * radius, min(region.shape) / 2)
 
 
 def without_rim(region: np.ndarray, rim_fraction: float, *, rim_px: int | None = None, least_px: int = 0) -> np.ndarray:
