@@ -15,12 +15,19 @@ MAX_DOCUMENT_BYTES = 16 * 1024 * 1024  # a capture.json of the largest allowed r
 PITCH_RANGE_MM = (1e-3, 0.25)
 
 
+def _finite(value: int | float) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer past any float (JSON allows 10**400)
+        return False
+
+
 def number(
     value: Any, *, what: str, positive: bool = False, minimum: float | None = None, maximum: float | None = None
 ) -> float:
     """``value`` as a float, or ``BadInput`` naming ``what`` and the offending value."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise BadInput(f"{what} must be a number, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value):
+        raise BadInput(f"{what} must be a number, got {value!r:.40}")
     if positive and value <= 0:
         raise BadInput(f"{what} must be positive, got {value!r}")
     if minimum is not None and value < minimum:

@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import pickle
 import shutil
+import struct
+import zlib
 from pathlib import Path
 
 import cv2
@@ -96,6 +98,31 @@ def diligent(folder: Path, names: bytes, directions: str = "0 0 1\n0.5 0 0.87\n0
     (folder / "light_directions.txt").write_text(directions)
 
 
+def symlink_loop(folder: Path) -> None:
+    (folder / "led3.png").unlink()
+    (folder / "led3.png").symlink_to("led3.png")
+
+
+def png_header_only(width: int, height: int) -> bytes:
+    """A PNG's signature and header declaring ``width x height``: what a decoder reads first."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)) + chunk(b"IEND", b"")
+
+
+def partial_truth(folder: Path) -> None:
+    (folder / "truth" / "normals.npy").unlink()
+    (folder / "truth" / "mask.png").unlink()
+
+
+def huge_integer_intensity(folder: Path) -> None:
+    path = folder / "capture.json"
+    document = json.loads(path.read_text())
+    document["leds"][0]["intensity"] = 10**400  # JSON integers have no size limit
+    path.write_text(json.dumps(document))
+
+
 HUGE, TINY = 1e300, 1e-300
 FOLDER_CASES = {
     "nested-json": (deeply_nested, "nested too deeply"),
@@ -116,6 +143,12 @@ FOLDER_CASES = {
     "truth-wrong-dtype": (save_npy("truth/depth.npy", np.array(["a"] * 4)), "truth/depth.npy"),
     "truth-mask-size": (mask_of_another_size, "truth/mask.png"),
     "truth-mask-corrupt": (write("truth/mask.png", b"\x89PNG broken"), "mask.png"),
+    "image-symlink-loop": (symlink_loop, "cannot be followed"),
+    "image-name-nul": (edit_json("capture.json", lambda d: d["leds"][0].update(image="a\u0000b")), "NUL"),
+    "image-declared-huge": (write("led2.png", png_header_only(9000, 9000)), "led2.png is 9000x9000 pixels"),
+    "image-declared-enormous": (write("led2.png", png_header_only(16000, 16000)), "led2.png is larger than Pillow"),
+    "intensity-integer-overflow": (huge_integer_intensity, "intensity"),
+    "truth-partial": (partial_truth, "truth/ holds depth.npy without normals.npy, mask.png"),
     "diligent-not-utf8": (lambda f: diligent(f, b"led1.png\nled2.png\n\xff\xfe.png\n"), "filenames.txt"),
     "diligent-direction-below": (lambda f: diligent(f, b"led1.png\nled2.png\nled3.png\n",
                                                     "0 0 1\n1 0 -1e-300\n0 0.5 0.87\n"), "light_directions.txt"),

@@ -71,9 +71,11 @@ class CaptureData:
 
 
 def read_image(path: Path, *, what: str) -> np.ndarray:
-    """A single-channel image at its stored bit depth; colour is averaged to grey."""
+    """A single-channel image at its stored bit depth; colour is averaged to grey. One
+    with a side over ``MAX_IMAGE_SIDE_PX`` is refused from its header, before decoding."""
     if not path.is_file():
         raise BadInput(f"{what}: {path.name} is missing")
+    _check_declared_size(path, what=what)
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise BadInput(f"{what}: {path.name} is not a readable image")
@@ -84,6 +86,28 @@ def read_image(path: Path, *, what: str) -> np.ndarray:
     if image.dtype not in (np.uint8, np.uint16, np.float32):
         raise BadInput(f"{what}: {path.name} has unsupported pixel type {image.dtype}")
     return image
+
+
+# The cameras' configured sizes end here too: a few kilobytes of PNG can declare 16000 x
+# 16000 pixels, gigabytes once decoded.
+MAX_IMAGE_SIDE_PX = 8192
+
+
+def _check_declared_size(path: Path, *, what: str) -> None:
+    """``BadInput`` if the file's header (read by Pillow, no pixels decoded) declares a
+    side over ``MAX_IMAGE_SIDE_PX``; a header Pillow cannot read is left to OpenCV."""
+    import PIL.Image  # here: a command that reads no folder does not pay for it
+
+    try:
+        with PIL.Image.open(path) as image:
+            width, height = image.size
+    except PIL.Image.DecompressionBombError:  # Pillow's own limit, far past ours
+        width = height = None
+    except (OSError, ValueError):
+        return
+    if width is None or max(width, height) > MAX_IMAGE_SIDE_PX:
+        size = "larger than Pillow opens" if width is None else f"{width}x{height} pixels"
+        raise BadInput(f"{what}: {path.name} is {size}; a camera frame is at most {MAX_IMAGE_SIDE_PX} on a side")
 
 
 # Images decoded at once, one a core: OpenCV lets go of the GIL while it inflates a PNG,
@@ -245,9 +269,12 @@ def read_capture_folder(folder: Path, *, max_leds: int = DEFAULT_MAX_LEDS) -> Ca
 
 def _safe_name(folder: Path, name: str, *, what: str) -> str:
     """A file name inside ``folder``; names that climb out of it are refused."""
-    if not isinstance(name, str) or not name:
-        raise BadInput(f"{what}: the image name must be a non-empty string")
-    resolved = (folder / name).resolve()
+    if not isinstance(name, str) or not name or "\x00" in name:
+        raise BadInput(f"{what}: the image name must be a non-empty string without NUL characters")
+    try:
+        resolved = (folder / name).resolve()
+    except (OSError, RuntimeError) as exc:  # a symlink loop (RuntimeError before Python 3.13)
+        raise BadInput(f"{what}: image {name!r} cannot be followed: {exc}") from None
     if folder.resolve() not in resolved.parents:
         raise BadInput(f"{what}: image {name!r} lies outside the capture folder")
     return name
@@ -265,9 +292,17 @@ def read_npy(path: Path, *, what: str) -> np.ndarray:
     return array
 
 
+TRUTH_FILES = ("normals.npy", "depth.npy", "mask.png")
+
+
 def read_truth(folder: Path, shape: tuple[int, int]) -> dict[str, np.ndarray]:
     """Ground truth of a simulated capture, each array checked against the frames' ``(H, W)``."""
     truth: dict[str, np.ndarray] = {}
+    present = [name for name in TRUTH_FILES if (folder / name).is_file()]
+    if present and len(present) < len(TRUTH_FILES):
+        missing = ", ".join(name for name in TRUTH_FILES if name not in present)
+        raise BadInput(f"truth/ holds {', '.join(present)} without {missing}: ground truth comes whole "
+                       f"({', '.join(TRUTH_FILES)}) or not at all")
     expected = {"normals": (*shape, 3), "depth": tuple(shape)}
     for key, want in expected.items():
         path = folder / f"{key}.npy"
