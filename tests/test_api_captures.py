@@ -211,7 +211,29 @@ def test_concurrent_capture_requests(service):
     assert all(earlier[1] <= later[0] for earlier, later in zip(spans, spans[1:])), "two captures overlapped"
 
 
+def test_a_json_body_sent_as_text_says_which_media_type_it_needs(service):
+    response = service.post("/v1/captures", content=b'{"label": "x"}', headers={"content-type": "text/plain"})
+    assert response.status_code == 422
+    assert response.json()["detail"].startswith("the body must be JSON sent as application/json, not text/plain")
+
+
+@pytest.mark.parametrize("body, says", [
+    (b"[" * 5000 + b"]" * 5000, "nested too deeply"),
+    (b'{"label": "\xff\xfe"}', "not UTF-8"),
+    (b'{"label": ', "JSON decode error"),
+    (b'{"exposure_us": NaN}', "finite number"),
+    (b'{"exposure_us": 1e999}', "finite number"),
+], ids=["deep", "not-utf8", "cut-off", "nan", "overflow"])
+def test_a_body_that_is_not_json_or_not_a_number_is_422_saying_so(service, body, says):
+    response = service.post("/v1/captures", content=body, headers={"content-type": "application/json"})
+    assert response.status_code == 422 and response.json()["type"].endswith("/invalid_request"), response.text
+    assert says in response.json()["detail"]
+
+
 def test_unknown_query_parameter_is_refused(service, finished_capture):
     response = service.get(f"/v1/captures/{finished_capture['id']}/depth", params={"fromat": "png"})
     assert response.status_code == 422
     assert "fromat" in response.json()["detail"]
+    # Nor is one given twice: which of the two would count is nobody's guess.
+    twice = service.get("/v1/captures", params=[("limit", "1"), ("limit", "2")])
+    assert twice.status_code == 422 and "limit: given more than once" in twice.json()["detail"]

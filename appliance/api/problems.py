@@ -18,6 +18,8 @@ from appliance.errors import ApplianceError, PayloadTooLarge
 log = logging.getLogger(__name__)
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
+# What FastAPI's 400 says of a body its JSON parser gave up on.
+FASTAPI_UNPARSABLE_BODY = "There was an error parsing the body"
 # A 422 lists this many of a body's errors and counts the rest.
 MAX_LISTED_ERRORS = 20
 PROBLEM_BASE = "https://fingerprint-appliance.invalid/problems/"
@@ -105,11 +107,19 @@ def install_problem_handlers(app: FastAPI) -> None:
         found = exc.errors()
         # The first few: a body of a million unknown keys must not get a million-line answer.
         errors = [{k: v for k, v in e.items() if k in ("loc", "msg", "type")} for e in found[:MAX_LISTED_ERRORS]]
-        return problem(422, "invalid_request", "Invalid request", _describe_validation(errors, len(found)),
-                       errors=errors)
+        detail = _describe_validation(errors, len(found))
+        media_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        if any(tuple(e.get("loc", ())) == ("body",) for e in found) and media_type and not media_type.endswith("json"):
+            # FastAPI reads a body that is not declared JSON as text: say why it is no object.
+            detail = f"the body must be JSON sent as application/json, not {media_type}; {detail}"
+        return problem(422, "invalid_request", "Invalid request", detail, errors=errors)
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400 and exc.detail == FASTAPI_UNPARSABLE_BODY:
+            # A body nested past the JSON parser's depth or not UTF-8: as any other bad JSON.
+            return problem(422, "invalid_request", "Invalid request",
+                           "the body is not JSON that can be read: not UTF-8, or nested too deeply", errors=[])
         kind = HTTP_PROBLEM_TYPES.get(exc.status_code, "http_error")
         headers = dict(exc.headers or {})
         if exc.status_code == 405:

@@ -43,7 +43,7 @@ class AttemptBody(BaseModel):
         Field(None, description="LEDs to use, numbered from 1 (the schema's maximum is this rig's count); default "
               "all. An LED the ring lacks, a repeated one or fewer than three: 400.")
     )
-    exposure_us: Annotated[float, Field(ge=10, le=10_000_000), BeforeValidator(_json_number)] | None = Field(
+    exposure_us: Annotated[float, Field(ge=10, le=10_000_000, allow_inf_nan=False), BeforeValidator(_json_number)] | None = Field(
         None, description="Exposure for this capture, µs; default the configured one."
     )
 
