@@ -123,6 +123,26 @@ def huge_integer_intensity(folder: Path) -> None:
     path.write_text(json.dumps(document))
 
 
+def float_frames(first_value: float):
+    """Every frame as a float32 TIFF, the first LED's holding ``first_value`` in one corner."""
+    def edit(folder: Path) -> None:
+        path = folder / "capture.json"
+        document = json.loads(path.read_text())
+        entries = document["leds"] + [{"image": document[key]} for key in ("ambient", "ambient_after") if document.get(key)]
+        for entry in entries:
+            image = cv2.imread(str(folder / entry["image"]), cv2.IMREAD_UNCHANGED).astype(np.float32)
+            if entry is document["leds"][0]:
+                image[:4, :4] = first_value
+            name = entry["image"].replace(".png", ".tiff")
+            cv2.imwrite(str(folder / name), image)
+            entry["image"] = name
+        for key in ("ambient", "ambient_after"):
+            if document.get(key):
+                document[key] = document[key].replace(".png", ".tiff")
+        path.write_text(json.dumps(document))
+    return edit
+
+
 HUGE, TINY = 1e300, 1e-300
 FOLDER_CASES = {
     "nested-json": (deeply_nested, "nested too deeply"),
@@ -149,6 +169,9 @@ FOLDER_CASES = {
     "image-declared-enormous": (write("led2.png", png_header_only(16000, 16000)), "led2.png is larger than Pillow"),
     "intensity-integer-overflow": (huge_integer_intensity, "intensity"),
     "truth-partial": (partial_truth, "truth/ holds depth.npy without normals.npy, mask.png"),
+    "frame-negative-float": (float_frames(-1e30), "holds negative or non-finite values"),
+    "frame-pixel-types-differ": (lambda f: cv2.imwrite(str(f / "led2.png"), np.zeros((240, 320), np.uint8)),
+                                 "is uint16, led2.png is uint8"),
     "diligent-not-utf8": (lambda f: diligent(f, b"led1.png\nled2.png\n\xff\xfe.png\n"), "filenames.txt"),
     "diligent-direction-below": (lambda f: diligent(f, b"led1.png\nled2.png\nled3.png\n",
                                                     "0 0 1\n1 0 -1e-300\n0 0.5 0.87\n"), "light_directions.txt"),

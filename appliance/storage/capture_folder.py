@@ -172,7 +172,9 @@ def _stack(images: list[np.ndarray], names: list[str]) -> np.ndarray:
                        f"{images[names.index(odd)].shape[1]}x{images[names.index(odd)].shape[0]}")
     dtypes = {image.dtype for image in images}
     if len(dtypes) > 1:
-        raise BadInput(f"images differ in bit depth: {sorted(str(d) for d in dtypes)}")
+        odd = next(n for n, image in zip(names, images) if image.dtype != images[0].dtype)
+        raise BadInput(f"images differ in pixel type: {names[0]} is {images[0].dtype}, {odd} is "
+                       f"{images[names.index(odd)].dtype}")
     return np.stack(images)
 
 
@@ -185,6 +187,9 @@ def _check_bit_depth(images: np.ndarray, bit_depth: int, names: list[str]) -> No
     for name, image in zip(names, images):
         if image.max() > limit:
             raise BadInput(f"{name} has values up to {int(image.max())}, above the {bit_depth}-bit maximum {limit}")
+        if image.dtype == np.float32 and not (np.isfinite(image).all() and image.min() >= 0):
+            # Pixel values are counts of light: a float frame holds them as floats, no fewer than none.
+            raise BadInput(f"{name} holds negative or non-finite values; a frame counts light from 0 to {limit}")
 
 
 def read_capture_folder(folder: Path, *, max_leds: int = DEFAULT_MAX_LEDS) -> CaptureData:
