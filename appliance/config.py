@@ -774,6 +774,21 @@ def load_config(explicit: str | os.PathLike[str] | None = None) -> tuple[AppConf
     try:
         config = AppConfig(**data)
     except ValidationError as exc:
-        problems = "\n  ".join(_describe(e) for e in exc.errors())
+        problems = "\n  ".join(_describe(e) + _set_by_environment(e["loc"], overrides) for e in exc.errors())
         raise ConfigError(f"{source}: invalid configuration:\n  {problems}") from None
     return config, source
+
+
+def _set_by_environment(location: tuple, overrides: dict[str, Any]) -> str:
+    """`` (set by APPLIANCE_...)`` when the environment gave the value at ``location``
+    (which may name a union's tag the overrides lack), else empty: the file is blameless."""
+    node: Any = overrides
+    names = []
+    for part in location:
+        if not isinstance(node, dict):
+            break
+        if part in node:
+            node, names = node[part], [*names, str(part)]
+    if not names or isinstance(node, dict):
+        return ""
+    return f" (set by {ENVIRONMENT_PREFIX}{'__'.join(names).upper()})"

@@ -53,7 +53,9 @@ def test_environment_overrides_merge_into_the_file_and_take_json_where_a_key_hol
 
 @pytest.mark.parametrize("name, value, expected", [
     ("APPLIANCE_SIMULATOR__RIDGE_PERIOD_RANGE_MM", "0.4,0.5", "must be JSON"),
-    ("APPLIANCE_API__PORT", "ninety", "api.port = 'ninety'"),
+    ("APPLIANCE_API__PORT", "ninety", "api.port = 'ninety': Input should be a valid integer, unable to parse string "
+                                      "as an integer (set by APPLIANCE_API__PORT)"),
+    ("APPLIANCE_CAMERA__BIT_DEPTH", "9", "(set by APPLIANCE_CAMERA__BIT_DEPTH)"),
 ])
 def test_a_bad_environment_value_names_the_variable_or_key(write_config, monkeypatch, name, value, expected):
     path = write_config({})
@@ -78,7 +80,7 @@ def test_wrong_value_names_key_value_and_allowed(write_config, extra, expected):
     path = write_config(extra)
     with pytest.raises(ConfigError) as error:
         load_config(path)
-    assert expected in error.value.detail
+    assert expected in error.value.detail and "set by" not in error.value.detail  # the file's, not the environment's
 
 
 def test_not_yaml_mapping(tmp_path):
