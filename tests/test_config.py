@@ -140,3 +140,12 @@ def test_the_configuration_is_parsed_by_libyaml_where_pyyaml_has_it():
 
     expected = yaml.CSafeLoader if yaml.__with_libyaml__ else yaml.SafeLoader
     assert issubclass(_UniqueKeyLoader, expected)
+
+
+def test_a_merge_key_merges_and_the_mappings_own_keys_win():
+    from appliance.config import _read_yaml
+
+    text = "api: &defaults {host: 127.0.0.1, port: 9100}\ncapture_api:\n  <<: *defaults\n  port: 9200\n"
+    assert _read_yaml(text, "merge.yaml")["capture_api"] == {"host": "127.0.0.1", "port": 9200}
+    with pytest.raises(ConfigError, match="found the key 'port' twice"):
+        _read_yaml("api: {port: 1, port: 2}\n", "twice.yaml")
