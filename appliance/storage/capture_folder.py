@@ -74,7 +74,7 @@ def read_image(path: Path, *, what: str) -> np.ndarray:
     """A single-channel image at its stored bit depth; colour is averaged to grey. One
     with a side over ``MAX_IMAGE_SIDE_PX`` is refused from its header, before decoding."""
     if not path.is_file():
-        raise BadInput(f"{what}: {path.name} is missing")
+        raise BadInput(f"{what}: {path.name} is {'not a regular file' if path.exists() else 'missing'}")
     _check_declared_size(path, what=what)
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
@@ -316,7 +316,7 @@ def read_truth(folder: Path, shape: tuple[int, int]) -> dict[str, np.ndarray]:
             if array.shape != want:
                 raise BadInput(f"truth/{key}.npy is {array.shape}; the frames need {want}")
             truth[key] = array.astype(np.float32)
-    if (folder / "mask.png").is_file():
+    if (folder / "mask.png").exists():
         mask = read_image(folder / "mask.png", what="truth") > 0
         if mask.shape != tuple(shape):
             raise BadInput(f"truth/mask.png is {mask.shape[1]}x{mask.shape[0]}, the frames {shape[1]}x{shape[0]}")
@@ -408,7 +408,7 @@ def read_diligent_folder(
                           for i, name in enumerate(names, start=1)])
     frames = _stack(images, names)
     mask = None
-    if (folder / "mask.png").is_file():
+    if (folder / "mask.png").exists():  # read_image refuses one that is not a file, as any image
         mask = read_image(folder / "mask.png", what="mask") > 0
         if mask.shape != frames.shape[1:]:
             raise BadInput(f"mask.png is {mask.shape[1]}x{mask.shape[0]}, images are {frames.shape[2]}x{frames.shape[1]}")
