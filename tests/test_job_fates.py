@@ -126,3 +126,31 @@ def test_a_store_whose_folder_vanished_is_storage_unavailable(config):
     with pytest.raises(StorageUnavailable):
         service.submit(CaptureRequest())
     moved.rename(service.store.root)
+
+
+def test_retention_on_a_store_that_cannot_be_listed_leaves_the_hardware_thread_running(config):
+    service = build_service(config)
+    moved = service.store.root.with_name("moved-away")
+    service.store.root.rename(moved)
+    try:
+        service._retention_due()  # logged; raising here would end the hardware thread
+    finally:
+        moved.rename(service.store.root)
+
+
+def test_a_record_stored_after_its_job_was_deleted_is_removed_again(config, monkeypatch):
+    """Retention stores a refused record while a DELETE of it runs: the delete wins."""
+    service = build_service(config)
+    record = {**Job(id=new_capture_id(), request=CaptureRequest()).to_record(), "state": "failed"}
+    service._unstored[record["id"]] = record
+    real_save = CaptureStore.save
+
+    def deleted_while_saving(self, capture_id, write):
+        service.delete(capture_id)  # the DELETE lands while the record is being written
+        return real_save(self, capture_id, write)
+
+    monkeypatch.setattr(CaptureStore, "save", deleted_while_saving)
+    service._retention_due()
+    assert record["id"] not in service.store.ids() and service._unstored == {}
+    with pytest.raises(NotFound):
+        service.job(record["id"])

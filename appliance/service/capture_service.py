@@ -57,6 +57,8 @@ log = logging.getLogger(__name__)
 
 # Finished jobs kept in memory for polling (every outcome is also stored).
 RECENT_JOBS = 256
+# Deleted ids remembered in case a store still under way completes after the delete.
+DELETED_REMEMBERED = 256
 # A 429's Retry-After before any capture has been timed, seconds.
 DEFAULT_JOB_S = 5.0
 # How often the idle hardware thread looks for a job or a preview client, seconds.
@@ -109,6 +111,9 @@ class CaptureService:
         self._jobs: dict[str, Job] = {}
         # Finished jobs' records the disk refused: answered from here until retention stores them.
         self._unstored: dict[str, dict[str, Any]] = {}
+        # Jobs deleted while the service might still store them (oldest first, the last
+        # DELETED_REMEMBERED): a store that completes after the delete removes them again.
+        self._deleted: dict[str, None] = {}
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="hardware", daemon=True)
         self._stopping = threading.Event()
@@ -172,15 +177,24 @@ class CaptureService:
         """Store a finished job's record and drop its pending one. If the disk refuses, the
         record is kept in memory (``job`` and ``list_jobs`` answer from it) and retention
         tries again; False then."""
+        capture_id = record["id"]
         try:
-            self.store.save(record["id"], lambda folder: record)
+            self.store.save(capture_id, lambda folder: record)
         except (ApplianceError, OSError):
             with self._lock:
-                self._unstored[record["id"]] = record
+                if capture_id not in self._deleted:
+                    self._unstored[capture_id] = record
             return False
         with self._lock:
-            self._unstored.pop(record["id"], None)
-        self.store.drop_pending(record["id"])
+            self._unstored.pop(capture_id, None)
+            deleted = capture_id in self._deleted
+        try:
+            if deleted:  # deleted while it was being stored: it goes again
+                with contextlib.suppress(NotFound):
+                    self.store.delete(capture_id)
+            self.store.drop_pending(capture_id)
+        except ApplianceError as exc:  # a pending record left over is dropped at the next start
+            log.warning("capture %s: %s", capture_id, exc.detail)
         return True
     @property
     def rig_state(self) -> str:
@@ -302,8 +316,8 @@ class CaptureService:
                 self.store.apply_retention()
                 for hook in self.retention_hooks:
                     hook()
-            except OSError:
-                log.exception("retention failed")
+            except (ApplianceError, OSError) as exc:  # the hardware thread must go on
+                log.warning("retention failed: %s", getattr(exc, "detail", exc))
 
     def _run(self) -> None:
         self.pipeline.start()
@@ -516,6 +530,10 @@ class CaptureService:
             unstored = self._unstored.pop(capture_id, None)
             if job is not None:
                 job.deleted = True  # one cancelled while queued is still on the queue
+            if job is not None or unstored is not None:
+                self._deleted[capture_id] = None
+                while len(self._deleted) > DELETED_REMEMBERED:
+                    del self._deleted[next(iter(self._deleted))]
         self.store.drop_pending(capture_id)
         try:
             self.store.delete(capture_id)
@@ -533,7 +551,7 @@ class CaptureService:
         with self._lock:
             job = self._jobs.get(capture_id)
             if job is None or job.state in FINAL_STATES:
-                state = job.state if job else self.store.record(capture_id)["state"]  # NotFound for unknown ids
+                state = job.state if job else self._stored_record(capture_id)["state"]  # NotFound for unknown ids
                 raise RigBusy(f"capture {capture_id} is {state}; it cannot be cancelled")
             if job.state == "queued":
                 job.state, job.finished = "cancelled", utc_now()
@@ -697,19 +715,17 @@ class CaptureService:
     def _store_outcome(self, job: Job) -> None:
         """Keep a failed or cancelled job's record (no frames) so a kiosk polling after a
         restart still learns why; it lists, expires and deletes like any capture."""
-        stored = self._store_record(job.to_record())
-        if job.deleted:  # deleted while it was being stored
-            with self._lock:
-                self._unstored.pop(job.id, None)
-            self.store.drop_pending(job.id)
-            if stored:
-                with contextlib.suppress(NotFound):
-                    self.store.delete(job.id)
-        elif not stored:
-            # Typically storage_full: the small pending record may still fit, and a restart
-            # stores it once there is room.
-            log.warning("could not store the record of %s capture %s", job.state, job.id)
-            self._keep_pending(job)
+        if self._store_record(job.to_record()) or job.deleted:
+            return
+        # Typically storage_full: the small pending record may still fit, and a restart
+        # stores it once there is room.
+        log.warning("could not store the record of %s capture %s", job.state, job.id)
+        self._keep_pending(job)
+        with self._lock:
+            deleted = job.deleted
+        if deleted:  # deleted while the record was written: nor is it pending
+            with contextlib.suppress(ApplianceError):
+                self.store.drop_pending(job.id)
 
     def status(self) -> dict[str, Any]:
         return {

@@ -17,7 +17,7 @@ import logging
 import threading
 from typing import Any
 
-from appliance.errors import NotFound, RigBusy
+from appliance.errors import ApplianceError, NotFound, RigBusy
 from appliance.interchange.fingers import finger_name
 from appliance.service.capture_service import CaptureService
 from appliance.service.jobs import FINAL_STATES, CaptureRequest, utc_now
@@ -95,7 +95,9 @@ class EnrolmentService:
             try:
                 self.delete(enrolment_id)
                 log.info("retention removed enrolment %s", enrolment_id)
-            except (NotFound, RigBusy, OSError):
+            except RigBusy as exc:  # an attempt still waiting or running: the next round
+                log.info("retention keeps enrolment %s for now: %s", enrolment_id, exc.detail)
+            except (NotFound, ApplianceError, OSError):
                 log.exception("retention could not remove enrolment %s", enrolment_id)
 
     def _refreshed(self, enrolment_id: str) -> dict[str, Any]:

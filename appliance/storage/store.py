@@ -194,7 +194,10 @@ class CaptureStore:
                 self.cipher.encrypt_tree(temporary)
         with self._lock:
             self._sizes[capture_id] = _folder_bytes(final)
-        self.apply_retention()
+        try:
+            self.apply_retention()
+        except StorageUnavailable as exc:  # the capture is stored; retention runs again later
+            log.warning("retention after storing %s failed: %s", capture_id, exc.detail)
         return record
 
     def _pending_path(self, capture_id: str) -> Path:
@@ -217,13 +220,21 @@ class CaptureStore:
 
     def drop_pending(self, capture_id: str) -> None:
         """Forget the pending record of a job whose outcome is stored."""
-        self._pending_path(capture_id).unlink(missing_ok=True)
+        try:
+            self._pending_path(capture_id).unlink(missing_ok=True)
+        except OSError as exc:
+            raise StorageUnavailable(f"cannot remove the job record of {capture_id}: {exc.strerror or exc}") from None
 
     def delete(self, capture_id: str) -> None:
         """Remove every file of a capture; it stops being listed at once."""
         folder = self.path(capture_id)
         doomed = self.root / f"{DELETING_PREFIX}{capture_id}-{uuid.uuid4().hex[:8]}"
-        os.rename(folder, doomed)
+        try:
+            os.rename(folder, doomed)
+        except FileNotFoundError:
+            raise NotFound(f"capture {capture_id} not found") from None
+        except OSError as exc:
+            raise StorageUnavailable(f"cannot remove capture {capture_id}: {exc.strerror or exc}") from None
         with self._lock:
             self._sizes.pop(capture_id, None)
         shutil.rmtree(doomed)
@@ -247,6 +258,6 @@ class CaptureStore:
             try:
                 self.delete(capture_id)
                 log.info("retention removed capture %s", capture_id)
-            except (NotFound, OSError):
-                log.exception("retention could not remove %s", capture_id)
+            except (NotFound, StorageUnavailable, OSError) as exc:
+                log.warning("retention could not remove %s: %s", capture_id, getattr(exc, "detail", exc))
         return expired
