@@ -477,6 +477,9 @@ class QualityConfig(Section):
     )
 
 
+NO_CONTROL_CHARACTERS = r"^[^\x00-\x1f\x7f]*$"
+
+
 class InterchangeConfig(Section):
     """Identity written into ISO/IEC 19794-4 and ANSI/NIST-ITL records."""
 
@@ -495,9 +498,14 @@ class InterchangeConfig(Section):
     capture_device_id: int = Field(0, ge=0, le=0x0FFF,
                                    description="Capture device ID in ISO/IEC 19794-4 and 19794-2 records, "
                                                "0-4095; 0 unreported.")
-    device_make: str = Field("fingerprint-appliance", min_length=1, max_length=50, description="14.904 MMS make.")
-    device_model: str = Field("contactless-ps", min_length=1, max_length=50, description="14.904 MMS model.")
-    device_serial: str = Field("unknown", min_length=1, max_length=50, description="14.904 MMS serial number.")
+    # Written into ANSI/NIST-ITL fields, where a control character (its separators are
+    # 0x1C-0x1F) would end the field early.
+    device_make: str = Field("fingerprint-appliance", min_length=1, max_length=50, pattern=NO_CONTROL_CHARACTERS,
+                             description="14.904 MMS make.")
+    device_model: str = Field("contactless-ps", min_length=1, max_length=50, pattern=NO_CONTROL_CHARACTERS,
+                              description="14.904 MMS model.")
+    device_serial: str = Field("unknown", min_length=1, max_length=50, pattern=NO_CONTROL_CHARACTERS,
+                               description="14.904 MMS serial number.")
 
 
 class WsbdConfig(Section):
@@ -676,9 +684,10 @@ ENVIRONMENT_PREFIX = "APPLIANCE_"
 ENVIRONMENT_OTHERS = ("APPLIANCE_CONFIG",)  # read by find_config, not a key
 
 
-def environment_overrides(environ: Mapping[str, str]) -> tuple[dict[str, Any], list[str]]:
-    """The ``APPLIANCE_<SECTION>__<KEY>`` variables as nested configuration data, and the
-    names of those that name no key (a misspelt override must not silently not apply).
+def environment_overrides(environ: Mapping[str, str]) -> tuple[dict[str, Any], list[str], dict[tuple[str, ...], str]]:
+    """The ``APPLIANCE_<SECTION>__<KEY>`` variables as nested configuration data, the
+    names of those that name no key (a misspelt override must not silently not apply),
+    and the variable that set each key path (``("api", "port")``: ``APPLIANCE_API__PORT``).
 
     Names are case-insensitive. A value is text for pydantic to convert, except where the
     key holds a section, a list or a mapping: there it is JSON
@@ -686,6 +695,7 @@ def environment_overrides(environ: Mapping[str, str]) -> tuple[dict[str, Any], l
     """
     overrides: dict[str, Any] = {}
     unknown = []
+    set_by: dict[tuple[str, ...], str] = {}
     for name in sorted(environ):
         if not name.upper().startswith(ENVIRONMENT_PREFIX) or name.upper() in ENVIRONMENT_OTHERS:
             continue
@@ -705,7 +715,8 @@ def environment_overrides(environ: Mapping[str, str]) -> tuple[dict[str, Any], l
                     target[part] = {}
                 target = target[part]
             target[path[-1]] = _environment_value(name, environ[name], [field.annotation for field in fields])
-    return overrides, unknown
+            set_by[tuple(path)] = name
+    return overrides, unknown, set_by
 
 
 def _environment_value(name: str, text: str, annotations: list[Any]) -> Any:
@@ -771,7 +782,7 @@ def load_config(explicit: str | os.PathLike[str] | None = None) -> tuple[AppConf
             raise ConfigError(f"cannot read configuration {path}: {exc.strerror}") from None
         except UnicodeDecodeError as exc:
             raise ConfigError(f"{path} is not a YAML text file (not UTF-8 at byte {exc.start})") from None
-    overrides, unknown = environment_overrides(os.environ)
+    overrides, unknown, set_by = environment_overrides(os.environ)
     if unknown:
         raise ConfigError(f"unknown configuration key in the environment: {', '.join(unknown)} "
                           f"(overrides are {ENVIRONMENT_PREFIX}<SECTION>__<KEY>, e.g. APPLIANCE_API__PORT)")
@@ -780,21 +791,18 @@ def load_config(explicit: str | os.PathLike[str] | None = None) -> tuple[AppConf
     try:
         config = AppConfig(**data)
     except ValidationError as exc:
-        problems = "\n  ".join(_describe(e) + _set_by_environment(e["loc"], overrides) for e in exc.errors())
+        problems = "\n  ".join(_describe(e) + _set_by_environment(e["loc"], set_by) for e in exc.errors())
         raise ConfigError(f"{source}: invalid configuration:\n  {problems}") from None
     return config, source
 
 
-def _set_by_environment(location: tuple, overrides: dict[str, Any]) -> str:
-    """`` (set by APPLIANCE_...)`` when the environment gave the value at ``location``
-    (which may name a union's tag the overrides lack), else empty: the file is blameless."""
-    node: Any = overrides
-    names = []
-    for part in location:
-        if not isinstance(node, dict):
-            break
-        if part in node:
-            node, names = node[part], [*names, str(part)]
-    if not names or isinstance(node, dict):
-        return ""
-    return f" (set by {ENVIRONMENT_PREFIX}{'__'.join(names).upper()})"
+def _set_by_environment(location: tuple, set_by: dict[tuple[str, ...], str]) -> str:
+    """`` (set by APPLIANCE_...)`` naming the variable that gave the value at ``location``
+    (the longest variable path that begins it, a union's tag in the location skipped),
+    else empty: then the value is the file's."""
+    names = [str(part) for part in location]
+    for variable_path, variable in sorted(set_by.items(), key=lambda item: -len(item[0])):
+        remaining = iter(names)
+        if names[:1] == list(variable_path[:1]) and all(part in remaining for part in variable_path):
+            return f" (set by {variable})"
+    return ""

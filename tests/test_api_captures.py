@@ -52,10 +52,10 @@ def test_etag_gives_304(service, finished_capture):
     assert again.status_code == 304 and again.content == b""
     other_format = service.get(url, params={"format": "tiff"}, headers={"If-None-Match": etag})
     assert other_format.status_code == 200 and other_format.headers["etag"] != etag
-    # A tag, or "*", for a frame the capture lacks is no reason for a 304: it is not there.
-    missing = f"/v1/captures/{finished_capture['id']}/frames/40"
-    for tag in ("*", f'"{finished_capture["id"]}.frame40.png"'):
-        assert service.get(missing, headers={"If-None-Match": tag}).status_code == 404
+    # "*" asks whether the frame exists: one the capture lacks is 404, one it has 304.
+    frames = f"/v1/captures/{finished_capture['id']}/frames"
+    assert service.get(frames + "/40", headers={"If-None-Match": "*"}).status_code == 404
+    assert service.get(frames + "/1", headers={"If-None-Match": "*"}).status_code == 304
 
 
 def test_depth_as_ply_point_cloud(service, finished_capture):

@@ -56,6 +56,8 @@ def test_environment_overrides_merge_into_the_file_and_take_json_where_a_key_hol
     ("APPLIANCE_API__PORT", "ninety", "api.port = 'ninety': Input should be a valid integer, unable to parse string "
                                       "as an integer (set by APPLIANCE_API__PORT)"),
     ("APPLIANCE_CAMERA__BIT_DEPTH", "9", "(set by APPLIANCE_CAMERA__BIT_DEPTH)"),
+    ("APPLIANCE_API", '{"port": "abc"}', "api.port = 'abc': Input should be a valid integer, unable to parse "
+                                          "string as an integer (set by APPLIANCE_API)"),
 ])
 def test_a_bad_environment_value_names_the_variable_or_key(write_config, monkeypatch, name, value, expected):
     path = write_config({})
@@ -74,6 +76,7 @@ def test_a_bad_environment_value_names_the_variable_or_key(write_config, monkeyp
         ({"capture": {"setle_ms": 3}}, "capture.setle_ms: unknown key"),
         ({"leds": {"backend": "laser"}}, "leds"),
         ({"interchange": {"capture_device_id": 4096}}, "interchange.capture_device_id = 4096"),
+        ({"interchange": {"device_serial": "SN\x1d9.999:X"}}, "interchange.device_serial = 'SN\\x1d9.999:X'"),
     ],
 )
 def test_wrong_value_names_key_value_and_allowed(write_config, extra, expected):

@@ -80,11 +80,17 @@ def _matches(request: Request, etag: str) -> bool:
 
 
 def conditional(request: Request, etag: str, build) -> Response:
-    """``build()``'s body, or 304 when the client holds ``etag`` already. Built either way:
-    the tag is made from the request alone, so only building tells a frame the capture
-    lacks (404) or a print without minutiae (422) from one the client has."""
+    """``build()``'s body, or 304 when the client holds ``etag`` already.
+
+    The tag is made from the request alone, and a capture never changes: a client holding
+    the exact tag had it from a 200, and is answered without building (a template would
+    cost MINDTCT again). ``If-None-Match: *`` claims no tag, so only building tells a frame
+    the capture lacks (404) or a print without minutiae (422) from one that exists."""
+    wanted = request.headers.get("if-none-match", "").strip()
+    if wanted != "*" and _matches(request, etag):
+        return Response(status_code=304, headers={"ETag": etag})
     body, media_type, headers = build()
-    if _matches(request, etag):
+    if wanted == "*":
         return Response(status_code=304, headers={"ETag": etag})
     return Response(body, media_type=media_type, headers={**headers, "ETag": etag})
 

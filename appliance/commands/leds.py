@@ -104,7 +104,8 @@ def _hold_on(controller: LedController, led: int, level: float, hold_s: float | 
     except HardwareError as exc:
         raise ControllerUnavailable(
             f"LED {led} may still be on: the controller did not acknowledge switching it off ({exc.detail}); "
-            "its watchdog switches every LED off a second after the last frame it hears") from None
+            "one that speaks the appliance's protocol switches every LED off by its watchdog a second after "
+            "the last frame it hears") from None
     print(f"LED {led} off")
 
 

@@ -53,12 +53,14 @@ def deepest_point(region: np.ndarray, *, step: int = 4) -> tuple[tuple[int, int]
     (a sixteenth of the pixels), which is exact to ``step`` pixels; the image's border
     does not count as an edge (a finger runs out of the frame)."""
     coarse = np.ascontiguousarray(region[::step, ::step])
+    if coarse.all():
+        # No background (a given mask of the whole frame): no edge to measure from, and the
+        # largest disc is the frame's own.
+        return (region.shape[1] // 2, region.shape[0] // 2), min(region.shape) / 2
     _, radius, _, (x, y) = cv2.minMaxLoc(cv2.distanceTransform(coarse, cv2.DIST_L2, 3))
     if radius <= 0:
         raise FingerNotDetected("no finger detected: nothing stands out from the background")
-    # A region without background (a given mask of the whole frame) has no edge at all:
-    # its largest disc is the frame's.
-    return (x * step, y * step), min(step * radius, min(region.shape) / 2)
+    return (x * step, y * step), step * radius
 
 
 def without_rim(region: np.ndarray, rim_fraction: float, *, rim_px: int | None = None, least_px: int = 0) -> np.ndarray:

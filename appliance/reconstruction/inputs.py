@@ -52,7 +52,7 @@ def calibration_problems(record: CalibrationRecord, config: AppConfig) -> list[s
         return [f"it was made at {record.image_shape[1]}x{record.image_shape[0]} pixels, "
                 f"the camera gives {shape[1]}x{shape[0]}"]
     led_numbers = list(range(1, config.rig.leds.count + 1))
-    problems = _record_problems(record, len(led_numbers))
+    problems = _record_problems(record)
     if problems:  # what follows applies the record, which these would break
         return problems
     try:
@@ -78,17 +78,11 @@ MAX_LED_DISTANCE_MM = 1000.0
 RELATIVE_INTENSITY_RANGE = (1e-3, 1e3)
 
 
-def _record_problems(record: CalibrationRecord, led_count: int) -> list[str]:
-    """What in the record itself is impossible for this ring: its date, LEDs it lacks,
+def _record_problems(record: CalibrationRecord) -> list[str]:
+    """What in the record would break every capture before its lights are even applied:
     LEDs out of reach or without light, a lens matrix that is no camera's."""
     problems = []
-    try:
-        dt.datetime.fromisoformat(record.created_utc.replace("Z", "+00:00"))
-    except (AttributeError, ValueError):
-        problems.append(f"created_utc {record.created_utc!r:.40} is not an ISO 8601 instant")
     for number, led in sorted(record.leds.items()):
-        if not 1 <= number <= led_count:
-            problems.append(f"LED {number} is not on this ring of {led_count}")
         with np.errstate(over="ignore"):
             distance_mm = None if led.position_mm is None else float(np.linalg.norm(led.position_mm))
         if distance_mm is not None and not distance_mm <= MAX_LED_DISTANCE_MM:
@@ -107,10 +101,23 @@ def _record_problems(record: CalibrationRecord, led_count: int) -> list[str]:
 
 
 def check_calibration(record: CalibrationRecord, config: AppConfig) -> None:
-    """Refuse to install a calibration that would make captures fail (``InvalidCalibration``)."""
+    """Refuse to install a calibration that would make captures fail, or that was not made
+    for this ring or says nothing true of when (``InvalidCalibration``). The last two are
+    checked only here: an installed calibration with them still serves every capture."""
     problems = calibration_problems(record, config)
     if problems:
         raise InvalidCalibration("this calibration would make every capture fail: " + "; ".join(problems))
+    led_count = config.rig.leds.count
+    foreign = [number for number in sorted(record.leds) if not 1 <= number <= led_count]
+    if foreign:
+        problems.append(f"LED {', '.join(map(str, foreign))} {'is' if len(foreign) == 1 else 'are'} not on "
+                        f"this ring of {led_count}")
+    try:
+        dt.datetime.fromisoformat(record.created_utc.replace("Z", "+00:00"))
+    except (AttributeError, ValueError):
+        problems.append(f"created_utc {record.created_utc!r:.40} is not an ISO 8601 instant")
+    if problems:
+        raise InvalidCalibration("this calibration is not one of this rig: " + "; ".join(problems))
 
 
 def installed_calibration(config: AppConfig) -> CalibrationRecord | None:

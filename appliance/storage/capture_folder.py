@@ -185,11 +185,13 @@ def _check_bit_depth(images: np.ndarray, bit_depth: int, names: list[str]) -> No
     if images.dtype == np.uint16 and bit_depth <= 8:
         raise BadInput(f"capture.json says bit_depth {bit_depth} but the images are 16-bit")
     for name, image in zip(names, images):
+        # A float frame counts light as floats: near 0 at most as negative as noise makes a
+        # dark-subtracted one, never far below, never infinite.
+        if image.dtype == np.float32 and not (np.isfinite(image).all() and image.min() >= -limit):
+            raise BadInput(f"{name} holds non-finite values or values below -{limit}; a frame counts light "
+                           f"from 0 to {limit}")
         if image.max() > limit:
-            raise BadInput(f"{name} has values up to {int(image.max())}, above the {bit_depth}-bit maximum {limit}")
-        if image.dtype == np.float32 and not (np.isfinite(image).all() and image.min() >= 0):
-            # Pixel values are counts of light: a float frame holds them as floats, no fewer than none.
-            raise BadInput(f"{name} holds negative or non-finite values; a frame counts light from 0 to {limit}")
+            raise BadInput(f"{name} has values up to {float(image.max()):g}, above the {bit_depth}-bit maximum {limit}")
 
 
 def read_capture_folder(folder: Path, *, max_leds: int = DEFAULT_MAX_LEDS) -> CaptureData:
