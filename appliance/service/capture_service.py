@@ -641,6 +641,9 @@ class CaptureService:
         started = time.perf_counter()
 
         def on_frame(frame: int, frames: int) -> None:
+            # Each frame is progress: a capture of long exposures outlasts hardware_stall_s
+            # as a whole, and must not be taken for a stuck thread (and killed by systemd).
+            self.heartbeat_s = time.monotonic()
             job.frame, job.frames = frame, frames
             self._publish(job)
 
