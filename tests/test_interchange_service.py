@@ -142,6 +142,23 @@ def test_export_of_a_stored_encrypted_capture(daemon, capture, tmp_path):
     assert next(message.iter(14))[994].value == f"{capture['id']}.zip"
 
 
+def _wsq_declaring(wsq: bytes, width: int, height: int) -> bytes:
+    """``wsq`` with its frame header (SOF, 0xFFA2: length, black, white, height, width) changed."""
+    sof = wsq.index(b"\xff\xa2")
+    return wsq[:sof + 6] + height.to_bytes(2, "big") + width.to_bytes(2, "big") + wsq[sof + 10:]
+
+
+def test_a_16_bit_reference_is_scaled_to_8_bits_not_clipped_and_matches(daemon, capture):
+    base = f"/v1/captures/{capture['id']}"
+    png = np.array(PIL.Image.open(io.BytesIO(daemon.client.get(base + "/fingerprint", params={"format": "png"}).content)))
+    buffer = io.BytesIO()
+    PIL.Image.fromarray(png.astype(np.uint16) * 257).save(buffer, format="PNG", dpi=(500, 500))
+    verified = daemon.client.post(base + "/verify", content=buffer.getvalue(),
+                                  headers={"content-type": "application/octet-stream"})
+    assert verified.status_code == 200, verified.text
+    assert verified.json()["decision"] == "match"
+
+
 def _png_at(ppi: float | None, image: np.ndarray) -> bytes:
     buffer = io.BytesIO()
     PIL.Image.fromarray(image).save(buffer, format="PNG", **({"dpi": (ppi, ppi)} if ppi else {}))
@@ -158,6 +175,8 @@ def _png_at(ppi: float | None, image: np.ndarray) -> bytes:
     # MINDTCT overruns its stack on a side of 9-11 pixels: refused before it runs, the daemon lives.
     (lambda png, wsq: _png_at(500, np.full((10, 10), 255, np.uint8)), "64 to 4096 pixels on each side"),
     (lambda png, wsq: _png_at(500, np.full((11, 200), 255, np.uint8)), "got 200 x 11"),
+    # A frame header declaring 13000 x 13000 pixels: refused from the header, not decoded.
+    (lambda png, wsq: _wsq_declaring(wsq, 13000, 13000), "got 13000 x 13000"),
 ])
 def test_verify_refuses_a_bad_reference_naming_it(daemon, capture, make, message):
     base = f"/v1/captures/{capture['id']}"

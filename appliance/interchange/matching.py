@@ -7,62 +7,35 @@ MINDTCT finds too few minutiae to be a fingerprint, is ``BadInput`` naming it.
 
 from __future__ import annotations
 
-import io
 from typing import Any
-
-import numpy as np
-import PIL.Image
 
 from appliance.errors import BadInput
 from appliance.interchange import nbis_engine
-from appliance.interchange.resolution import is_matching_resolution
-from appliance.interchange.wsq import decode_wsq, wsq_ppi
+from appliance.interchange.reference_worker import WSQ_MAGIC, reference_template
 
-PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-WSQ_MAGIC = b"\xff\xa0"
 TEMPLATE_MAGIC = b"FMR\x00"
 # Fewer minutiae than this and Bozorth3's score means nothing: not a usable fingerprint.
 MIN_MINUTIAE = 8
 
 
-def _check_ppi(ppi: float | None, *, what: str) -> None:
-    if ppi is None:
-        raise BadInput(f"{what} declares no resolution; it must be a 500 ppi print", field=what)
-    if not is_matching_resolution(ppi):
-        raise BadInput(f"{what} is at {ppi:.0f} ppi; it must be a 500 ppi print", field=what)
-
-
-def _png_print(data: bytes, *, what: str) -> np.ndarray:
-    try:
-        with PIL.Image.open(io.BytesIO(data), formats=["PNG"]) as image:
-            dpi = image.info.get("dpi")
-            image = image.convert("L")
-    except Exception:  # Pillow raises many types for broken files
-        raise BadInput(f"{what} is not a readable PNG", field=what) from None
-    _check_ppi(float(dpi[0]) if dpi else None, what=what)
-    return np.array(image, dtype=np.uint8)
-
-
 def minutiae_of(data: bytes, *, what: str = "reference") -> tuple[Any, str]:
-    """The minutiae of a reference and its kind (``png``, ``wsq`` or ``iso19794-2``)."""
+    """The minutiae of a reference and its kind (``png``, ``wsq`` or ``iso19794-2``). A print
+    is decoded and its minutiae found in a child process (``reference_worker``): its bytes
+    come from outside, and NBIS's C code is what reads them."""
     if data.startswith(TEMPLATE_MAGIC):
-        found, kind = nbis_engine.load_template(data, what=what), "iso19794-2"
-    else:
-        if data.startswith(WSQ_MAGIC):
-            image, kind = decode_wsq(data, what=what), "wsq"
-            declared = wsq_ppi(data)
-            if declared is not None:  # WSQ without a NISTCOM comment is 500 ppi by the FBI's rule
-                _check_ppi(declared, what=what)
-        elif data.startswith(PNG_MAGIC):
-            image, kind = _png_print(data, what=what), "png"
-        else:
-            raise BadInput(f"{what} must be a PNG or WSQ print at 500 ppi or an ISO/IEC 19794-2 template", field=what)
-        found = nbis_engine.minutiae(image, what=what)
+        return _enough(nbis_engine.load_template(data, what=what), what=what), "iso19794-2"
+    nbis_engine.require()  # before a child is started for nothing
+    template = reference_template(data, what=what)
+    kind = "wsq" if data.startswith(WSQ_MAGIC) else "png"
+    return _enough(nbis_engine.load_template(template, what=what), what=what), kind
+
+
+def _enough(found, *, what: str):
     count = nbis_engine.minutiae_count(found)
     if count < MIN_MINUTIAE:
         raise BadInput(f"{what} does not look like a fingerprint: {count} minutiae (at least {MIN_MINUTIAE})",
                        field=what)
-    return found, kind
+    return found
 
 
 def verify(probe, reference, *, threshold: int) -> dict[str, Any]:

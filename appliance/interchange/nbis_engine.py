@@ -117,7 +117,8 @@ def _build_nfiq2_model() -> None:
             pass  # nfiq2() tries again and reports why the print has no score
 
 
-def _require() -> None:
+def require() -> None:
+    """``NbisUnavailable`` (a 503 over REST) where the bindings are not installed."""
     if _nbis is None:
         raise NbisUnavailable(UNAVAILABLE_REASON or "nbis-py unavailable")
 
@@ -159,7 +160,7 @@ def nfiq2(image: np.ndarray) -> Nfiq2:
 def minutiae(image: np.ndarray, *, what: str = "print"):
     """MINDTCT's minutiae of a 500 ppi print (an ``nbis.Minutiae``); ``BadInput`` naming
     ``what`` for an image MINDTCT cannot take."""
-    _require()
+    require()
     data = _png(image, what=what)
     with _lock:
         try:
@@ -206,7 +207,7 @@ def iso19794_2_template(image: np.ndarray, *, finger: int = 0, quality: int = 0,
 def load_template(data: bytes, *, what: str = "template"):
     """An ISO/IEC 19794-2:2005 record's first finger view as minutiae; ``BadInput`` naming
     the field at fault if it is not a valid 500 ppi record."""
-    _require()
+    require()
     record = iso19794_2.read_minutiae_record(data, what=what)
     if not record.minutiae:
         raise BadInput(f"{what} holds no minutiae", field=what)
@@ -234,7 +235,7 @@ def _bindings_layout(record: iso19794_2.MinutiaeRecord) -> bytes:
 
 def bozorth3(probe, reference) -> int:
     """Bozorth3's similarity of two minutiae sets (higher is more alike; about 40 and up is a match)."""
-    _require()
+    require()
     with _lock:
         return int(probe.compare(reference))
 
