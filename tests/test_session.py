@@ -144,3 +144,16 @@ def test_the_page_and_its_assets_come_from_the_package(tmp_path):
         # Without keys there is nothing to log in to; cross-site writes are still refused.
         assert client.get("/v1/session").json()["authenticated"] is True
         assert client.post("/v1/captures", headers={"Origin": "http://evil.example"}).status_code == 403
+
+
+def test_a_path_with_control_characters_cannot_forge_a_log_line(small_config, caplog):
+    from tests.inprocess_server import build_service, serving
+
+    caplog.set_level("INFO", logger="appliance.access")
+    with serving(build_service(small_config)) as base:
+        response = httpx.get(base + "/v1/captures/%0a2026-12-24%20FAKE%20INFO%20forged%1b[31m")
+        assert response.status_code in (404, 422)
+    lines = [record.getMessage() for record in caplog.records if record.name == "appliance.access"]
+    forged = [line for line in lines if "FAKE" in line]
+    assert forged and all("\n" not in line and "\x1b" not in line for line in forged)
+    assert "\\x0a2026-12-24 FAKE INFO forged\\x1b[31m" in forged[0]

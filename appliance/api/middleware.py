@@ -11,7 +11,7 @@ from urllib.parse import urlsplit
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from appliance.api.problems import refuse
+from appliance.api.problems import loggable, refuse
 from appliance.errors import CrossOrigin, PayloadTooLarge
 
 # Methods that change nothing: any page may send them (the browser keeps it from reading the answer).
@@ -132,5 +132,5 @@ class RequestLog:
         finally:
             client = scope.get("client")
             key_id = scope.get("state", {}).get("key_id")
-            log.info("%s %s %d %.1f ms client=%s key=%s", scope["method"], scope["path"], status,
+            log.info("%s %s %d %.1f ms client=%s key=%s", scope["method"], loggable(scope["path"]), status,
                      (time.perf_counter() - started) * 1000, client[0] if client else "-", key_id or "-")

@@ -18,6 +18,14 @@ from appliance.errors import ApplianceError, PayloadTooLarge
 log = logging.getLogger(__name__)
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
+# Control characters (a decoded %0a in a path among them) as escapes, in a log line.
+_CONTROL_ESCAPES = {code: f"\\x{code:02x}" for code in [*range(0x20), 0x7F]}
+
+
+def loggable(text: str) -> str:
+    """``text`` with control characters escaped: a client's path cannot start a forged log
+    line (``/v1/captures/%0a2026-12-24 ... INFO forged``) or write terminal escapes."""
+    return text.translate(_CONTROL_ESCAPES)
 # What FastAPI's 400 says of a body its JSON parser gave up on.
 FASTAPI_UNPARSABLE_BODY = "There was an error parsing the body"
 # A 422 lists this many of a body's errors and counts the rest.
@@ -129,5 +137,5 @@ def install_problem_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(Exception)
     async def internal_error(request: Request, exc: Exception) -> JSONResponse:
-        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        log.exception("unhandled error on %s %s", request.method, loggable(request.url.path))
         return problem(500, "internal_error", "Internal error", "an unexpected error occurred; see the service log")
