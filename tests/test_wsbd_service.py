@@ -306,6 +306,12 @@ def test_statuses_of_requests_out_of_order(rig):
     assert client.capture(str(uuid.uuid4())).status == "invalidId"
     assert client.lock("not-a-session").status == "invalidId"
     assert client.download(str(uuid.uuid4())).status == "invalidId"
+    # Ids no capture has, with characters XML cannot carry, and sizes that are no number:
+    # a result document each, never a 500.
+    for odd in ("%01", "%00", "%1b", "%EF%BF%BE"):
+        assert client.download(odd).status == "invalidId"
+    for size in ("%C2%B2", "9" * 5000):
+        assert client.thumbnail(str(uuid.uuid4()), size).status == "badValue"
     assert client.lock(session).status == "success"
     facade.initialized = False  # as after a restart: nobody has initialized the sensor
     assert client.capture(session).status == "initializationNeeded"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import datetime as dt
+import re
 from collections.abc import Sequence
 from typing import Any
 
@@ -87,6 +88,16 @@ class BadValues(DocumentError):
 # -- writing ------------------------------------------------------------------
 
 
+# What XML 1.0 cannot hold: C0 controls but tab, newline and return; U+FFFE, U+FFFF; surrogates.
+_NOT_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff\ud800-\udfff]")
+
+
+def xml_text(text: str) -> str:
+    """``text`` as XML can hold it: each character XML 1.0 forbids (a client's text may
+    carry any, and lxml refuses them) as U+FFFD."""
+    return _NOT_XML.sub("\ufffd", text)
+
+
 class _Writer:
     def __init__(self, namespace: str) -> None:
         self.ns = namespace
@@ -94,7 +105,7 @@ class _Writer:
     def element(self, parent: etree._Element, name: str, text: str | None = None) -> etree._Element:
         child = etree.SubElement(parent, f"{{{self.ns}}}{name}")
         if text is not None:
-            child.text = text
+            child.text = xml_text(text)
         return child
 
     def value(self, parent: etree._Element, name: str, value: Any) -> etree._Element:

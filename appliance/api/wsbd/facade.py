@@ -222,7 +222,8 @@ class WsbdFacade:
         named = capture_ids.from_uuid(capture_uuid)
         fmt = self.sensor.format_by_code(named[1]) if named else None
         if named is None or fmt is None:
-            return Result(Status.INVALID_ID, message=f"no capture {capture_uuid}")
+            # Not echoed: the id is the client's text, and XML cannot carry every character.
+            return Result(Status.INVALID_ID, message="no capture with this id")
         try:
             record = self.service.job(named[0])
         except NotFound:
@@ -255,7 +256,8 @@ class WsbdFacade:
         return Result(Status.SUCCESS, metadata={**self._metadata(record, fmt), **extra}, sensor_data=body)
 
     def thumbnail(self, capture_uuid: str, max_size: str) -> Result:
-        if not max_size.isdigit() or int(max_size) < 1:
+        # ASCII digits only ("²" passes isdigit), and few of them (int() refuses 5000 digits).
+        if not (max_size.isascii() and max_size.isdigit() and len(max_size) <= 6) or int(max_size) < 1:
             return Result(Status.BAD_VALUE, bad_fields=["maxSize"], message="maxSize is a positive number of pixels")
         stored = self._stored(capture_uuid)
         if isinstance(stored, Result):
