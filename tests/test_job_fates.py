@@ -154,3 +154,23 @@ def test_a_record_stored_after_its_job_was_deleted_is_removed_again(config, monk
     assert record["id"] not in service.store.ids() and service._unstored == {}
     with pytest.raises(NotFound):
         service.job(record["id"])
+
+
+def test_an_enrolment_whose_accepted_print_was_deleted_says_so_and_sends_no_transaction_without_it(config):
+    service = build_service(config)
+    assert service._open_hardware()
+    try:
+        enrolments = EnrolmentService(service)
+        enrolment = enrolments.create(subject="enrol-78", fingers=[2], attempts=1)["id"]
+        capture = enrolments.submit_attempt(enrolment)["id"]
+        service._execute(service._queue.get_nowait())
+        assert service.job(capture)["state"] == "succeeded"
+        assert enrolments.transaction(enrolment).startswith(b"1.001:")
+        service.delete(capture)
+        attempt = enrolments.get(enrolment)["fingers"][0]["captures"][0]
+        assert attempt["state"] == "lost" and attempt["reasons"][0]["code"] == "capture_lost"
+        with pytest.raises(RigBusy, match=f"the print of right_index \\(capture {capture}\\) is no longer stored"):
+            enrolments.transaction(enrolment)
+    finally:
+        service._close_hardware()
+        service.pipeline.stop()

@@ -105,7 +105,9 @@ class EnrolmentService:
         record = self.store.load(enrolment_id)
         changed = False
         for attempt in record["captures"]:
-            if attempt["state"] in FINAL_STATES or attempt["state"] == "lost":
+            # A succeeded attempt is looked for too: its capture may have been deleted or
+            # expired since, and its print with it.
+            if attempt["state"] in FINAL_STATES and attempt["state"] != "succeeded" or attempt["state"] == "lost":
                 continue
             try:
                 job = self.captures.job(attempt["capture"])
@@ -113,6 +115,8 @@ class EnrolmentService:
                 attempt.update(state="lost", verdict="retry", nfiq2=None,
                                reasons=[{"code": "capture_lost", "detail": "the capture is no longer stored"}])
                 changed = True
+                continue
+            if attempt["state"] in FINAL_STATES:
                 continue
             if job["state"] in FINAL_STATES:
                 attempt.update(_outcome(job))
@@ -191,15 +195,21 @@ class EnrolmentService:
         if view["state"] != "complete":
             waiting = [f["name"] for f in view["fingers"] if f["status"] == "pending"]
             raise RigBusy(f"enrolment {enrolment_id} is still open: {', '.join(waiting)} to capture")
-        prints = []
+        prints, gone = [], []
         for finger in view["fingers"]:
             best = finger["best"]
-            if best is None or not self._has_print(best["capture"]):
+            if best is None:
                 continue  # no attempt of this finger left a print
             capture_id = best["capture"]
+            if not self._has_print(capture_id):
+                gone.append(f"{finger['name']} (capture {capture_id})")
+                continue
             prints.append(read_print(
                 lambda name, capture_id=capture_id: self.captures.store.read_bytes(capture_id, f"results/{name}"),
                 source_file=f"{capture_id}.zip", captured_utc=capture_time(capture_id)))
+        if gone:  # sent without them, the transaction would say those fingers were never taken
+            raise RigBusy(f"enrolment {enrolment_id}: the print of {', '.join(gone)} is no longer stored "
+                          "(deleted or expired); the transaction would lack it")
         if not prints:
             raise RigBusy(f"enrolment {enrolment_id} has no stored print to send")
         return transaction_bytes(prints, self.captures.config.interchange, control_number=enrolment_id)
