@@ -259,6 +259,23 @@ def test_clients_that_disconnect_halfway_free_their_stream(preview_daemon):
     assert client.get("/healthz").json()["status"] == "ok"
 
 
+def test_streams_asked_for_at_once_of_an_idle_preview_keep_to_the_limit(preview_daemon):
+    daemon, client = preview_daemon
+    time.sleep(1.5)  # past idle_s: the preview has stopped, the first frame is waited for
+    sockets = [socket.create_connection(("127.0.0.1", daemon.port)) for _ in range(6)]
+    try:
+        for sock in sockets:
+            sock.sendall(b"GET /v1/preview.mjpeg HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+        statuses = [sock.recv(64).split(b" ")[1] for sock in sockets]
+    finally:
+        for sock in sockets:
+            sock.close()
+    assert statuses.count(b"200") == 2 and statuses.count(b"429") == 4, statuses  # max_stream_clients
+    time.sleep(0.5)
+    with client.stream("GET", "/v1/preview.mjpeg") as stream:  # and the slots came back
+        assert stream.status_code == 200
+
+
 def test_the_leds_go_dark_when_nobody_watches(preview_daemon):
     _, client = preview_daemon
     client.get("/v1/preview.jpg")

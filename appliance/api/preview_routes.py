@@ -81,18 +81,20 @@ async def preview_mjpeg(request: Request) -> Response:
     limit = service.config.preview.max_stream_clients
     if state.mjpeg_clients >= limit:
         raise QueueFull(f"{limit} preview streams are open already", retry_after_s=2)
-    first = await fresh_frame(service)
+    # Taken before the wait for a first frame: clients arriving while an idle preview starts
+    # must see this one (30 at once all got a stream of 8 when counted later).
+    state.mjpeg_clients += 1
+    try:
+        first = await fresh_frame(service)
+    except BaseException:
+        state.mjpeg_clients -= 1
+        raise
 
-    async def counted() -> AsyncIterator[bytes]:
-        state.mjpeg_clients += 1
-        try:
-            async for part in mjpeg_parts(service, first):
-                yield part
-        finally:
-            state.mjpeg_clients -= 1
+    def release() -> None:
+        state.mjpeg_clients -= 1
 
-    return LiveStream(counted(), media_type=f"multipart/x-mixed-replace; boundary={BOUNDARY}",
-                      send_timeout_s=service.config.preview.send_timeout_s)
+    return LiveStream(mjpeg_parts(service, first), media_type=f"multipart/x-mixed-replace; boundary={BOUNDARY}",
+                      send_timeout_s=service.config.preview.send_timeout_s, on_close=release)
 
 
 @router.get("/v1/placement", response_model=Placement, responses=problems(401, 403, 500, 503),

@@ -9,7 +9,7 @@ next chunk, by listening for it beside the stream.
 from __future__ import annotations
 
 import logging
-from collections.abc import AsyncIterator, Mapping
+from collections.abc import AsyncIterator, Callable, Mapping
 
 import anyio
 from starlette.responses import Response
@@ -28,15 +28,24 @@ class LiveStream(Response):
         media_type: str,
         send_timeout_s: float,
         headers: Mapping[str, str] | None = None,
+        on_close: Callable[[], None] | None = None,
     ) -> None:
         self.chunks = chunks
         self.send_timeout_s = send_timeout_s
+        self.on_close = on_close  # called once the response ends, however it ends
         self.status_code = 200
         self.media_type = media_type
         self.background = None
         self.init_headers({"Cache-Control": "no-store", **(headers or {})})
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        try:
+            await self._stream(scope, receive, send)
+        finally:
+            if self.on_close is not None:
+                self.on_close()
+
+    async def _stream(self, scope: Scope, receive: Receive, send: Send) -> None:
         await send({"type": "http.response.start", "status": self.status_code, "headers": self.raw_headers})
         async with anyio.create_task_group() as group:
 
