@@ -323,6 +323,8 @@ def test_statuses_of_requests_out_of_order(rig):
     assert unknown.status == "noSuchParameter" and unknown.bad_fields == ["shutterSound"]
     bad = client.set_configuration(session, {"leds": [1, 9], "submodality": "Nose", "outputFormat": "printPng"})
     assert bad.status == "badValue" and bad.bad_fields == ["leds", "submodality"]
+    tiny = client.set_configuration(session, {"exposureMicroseconds": 1e-300})  # REST's floor holds here too
+    assert tiny.status == "badValue" and tiny.bad_fields == ["exposureMicroseconds"]
     untyped = client.call("POST", f"/configure/{session}", content=b"<configuration",
                           headers={"Content-Type": "application/xml"})
     assert untyped.status == "failure" and "well-formed" in untyped.message

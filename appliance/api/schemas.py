@@ -28,6 +28,8 @@ LED_CHOICE_SCHEMA = {
     "type": "array", "items": {"type": "integer", "minimum": 1, "maximum": 32},
     "minItems": MIN_LEDS, "maxItems": 32, "uniqueItems": True,
 }
+# A capture's exposure override, µs: what REST and WS-BD accept alike.
+EXPOSURE_OVERRIDE_US = (10.0, 10_000_000.0)
 # No control characters (C0, DEL, C1): a label is shown to people and written into logs and files.
 PRINTABLE = r"^[^\x00-\x1f\x7f-\x9f]*$"
 
@@ -43,7 +45,8 @@ class AttemptBody(BaseModel):
         Field(None, description="LEDs to use, numbered from 1 (the schema's maximum is this rig's count); default "
               "all. An LED the ring lacks, a repeated one or fewer than three: 400.")
     )
-    exposure_us: Annotated[float, Field(ge=10, le=10_000_000, allow_inf_nan=False), BeforeValidator(_json_number)] | None = Field(
+    exposure_us: Annotated[float, Field(ge=EXPOSURE_OVERRIDE_US[0], le=EXPOSURE_OVERRIDE_US[1], allow_inf_nan=False),
+                           BeforeValidator(_json_number)] | None = Field(
         None, description="Exposure for this capture, µs; default the configured one."
     )
 

@@ -11,6 +11,7 @@ import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
+from appliance.api.schemas import EXPOSURE_OVERRIDE_US
 from appliance.api.wsbd.documents import Parameter, Range
 from appliance.api.wsbd.status import Status
 from appliance.capture.led_selection import select_leds
@@ -23,7 +24,6 @@ FINGER_POSITIONS = {
     "RightThumb": 1, "RightIndexFinger": 2, "RightMiddleFinger": 3, "RightRingFinger": 4, "RightLittleFinger": 5,
     "LeftThumb": 6, "LeftIndexFinger": 7, "LeftMiddleFinger": 8, "LeftRingFinger": 9, "LeftLittleFinger": 10,
 }
-MAX_EXPOSURE_US = 10_000_000.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,8 +135,9 @@ class Sensor:
     def _read_exposureMicroseconds(self, value: Any) -> tuple[str, float | None]:  # noqa: N802 (the WS-BD key)
         if value is None:
             return "exposure_us", None
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= MAX_EXPOSURE_US:
-            raise ValueError(f"a number of microseconds above 0 and at most {MAX_EXPOSURE_US:g}")
+        low, high = EXPOSURE_OVERRIDE_US
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+            raise ValueError(f"a number of microseconds from {low:g} to {high:g}")
         return "exposure_us", float(value)
 
     def _read_outputFormat(self, value: Any) -> tuple[str, tuple[str, ...]]:  # noqa: N802 (the WS-BD key)
@@ -175,7 +176,7 @@ class Sensor:
             Parameter("leds", "xs:int", list(range(1, count + 1)), read_only=False, supports_multiple=True,
                       allowed_values=[Range(1, count)]),
             Parameter("exposureMicroseconds", "xs:double", None, read_only=not self.supports_exposure,
-                      allowed_values=[Range(0.0, MAX_EXPOSURE_US, minimum_is_exclusive=True)]),
+                      allowed_values=[Range(*EXPOSURE_OVERRIDE_US)]),
             Parameter("outputFormat", "xs:string", ["printPng"], read_only=False, supports_multiple=True,
                       allowed_values=list(self.formats)),
         ]
