@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -100,3 +101,24 @@ def finished_capture(service):
     record = wait_for_job(service, response.headers["location"])
     assert record["state"] == "succeeded", record
     return record
+
+
+@pytest.fixture
+def tmpfs(tmp_path: Path):
+    """``mount(size_mb)``: a new tmpfs of that size under ``tmp_path``, unmounted after the
+    test (a full or a read-only filesystem, made for real). Needs root, as CI has."""
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root (CI runs as root)")
+    mounted: list[Path] = []
+
+    def mount(size_mb: int) -> Path:
+        point = tmp_path / f"tmpfs-{len(mounted)}"
+        point.mkdir()
+        subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", str(point)], check=True)
+        mounted.append(point)
+        return point
+
+    yield mount
+    for point in reversed(mounted):
+        subprocess.run(["mount", "-o", "remount,rw", str(point)], check=False)
+        subprocess.run(["umount", str(point)], check=True)

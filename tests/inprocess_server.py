@@ -33,6 +33,18 @@ def build_service(
 
 
 @contextlib.contextmanager
+def hardware_open(service: CaptureService) -> Iterator[CaptureService]:
+    """The service's devices open and its pipeline worker running, without its hardware
+    thread: a test runs jobs by hand (``service._execute``). Closed and stopped after."""
+    assert service._open_hardware()
+    try:
+        yield service
+    finally:
+        service._close_hardware()
+        service.pipeline.stop()
+
+
+@contextlib.contextmanager
 def serving(service: CaptureService, *, with_app: Callable[[FastAPI], None] | None = None) -> Iterator[str]:
     """Start the service and serve its API on a free loopback port; yield the base URL.
 

@@ -1,38 +1,18 @@
 """A store on a filesystem that fills up: the capture that does not fit fails with
 ``storage_full`` (numpy's and OpenCV's write errors carry no errno) and nothing stored is lost."""
 
-import os
-import subprocess
-
-import pytest
-
 from appliance.config import AppConfig
 from appliance.service.jobs import CaptureRequest, Job
 from appliance.storage.store import new_capture_id
 from tests.conftest import SMALL_RIG, deep_merge, private_state
-from tests.inprocess_server import build_service
+from tests.inprocess_server import build_service, hardware_open
 
 
-@pytest.fixture
-def tiny_filesystem(tmp_path):
-    """An 8 MiB tmpfs: room for one capture of the small rig (about 5 MB), not two."""
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root (CI runs as root)")
-    mount_point = tmp_path / "tiny"
-    mount_point.mkdir()
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(mount_point)], check=True)
-    try:
-        yield mount_point
-    finally:
-        subprocess.run(["umount", str(mount_point)], check=True)
-
-
-def test_a_capture_that_does_not_fit_is_storage_full(tmp_path, tiny_filesystem, caplog):
+def test_a_capture_that_does_not_fit_is_storage_full(tmp_path, tmpfs, caplog):
+    tiny_filesystem = tmpfs(8)  # room for one capture of the small rig (about 5 MB), not two
     config = AppConfig(**deep_merge(deep_merge(SMALL_RIG, private_state(tmp_path)),
                                     {"store": {"path": str(tiny_filesystem), "min_free_bytes": 0}}))
-    service = build_service(config)
-    assert service._open_hardware()
-    try:
+    with hardware_open(build_service(config)) as service:
         jobs = [Job(id=new_capture_id(), request=CaptureRequest()) for _ in range(3)]
         service._execute(jobs[0])
         assert jobs[0].state == "succeeded", jobs[0].error
@@ -41,9 +21,6 @@ def test_a_capture_that_does_not_fit_is_storage_full(tmp_path, tiny_filesystem, 
             service._execute(job)
             assert (job.state, job.error["type"]) == ("failed", "storage_full"), job.error
         assert service.rig_state == "idle"
-    finally:
-        service._close_hardware()
-        service.pipeline.stop()
     assert service.store.read_bytes(jobs[0].id, "results/depth.npy") == depth
     assert not [p.name for p in tiny_filesystem.iterdir() if p.name.startswith(".incomplete-")]
     assert service.store.record(jobs[1].id)["error"]["type"] == "storage_full"  # its small record fits

@@ -2,7 +2,6 @@
 (jobs are taken off the queue by hand): a record the disk refused is still answered, a
 deleted job stays deleted, and an enrolment is deleted whole or not at all."""
 
-import os
 import subprocess
 
 import pytest
@@ -14,7 +13,7 @@ from appliance.service.enrolments import EnrolmentService
 from appliance.service.jobs import CaptureRequest, Job
 from appliance.storage.store import CaptureStore, new_capture_id
 from tests.conftest import SMALL_RIG, deep_merge, private_state
-from tests.inprocess_server import build_service
+from tests.inprocess_server import build_service, hardware_open
 
 
 @pytest.fixture
@@ -59,9 +58,7 @@ def test_a_job_deleted_after_its_cancel_while_queued_is_not_stored_when_it_leave
 
 
 def test_an_enrolment_with_a_capture_waiting_is_not_deleted_at_all(config):
-    service = build_service(config)
-    assert service._open_hardware()
-    try:
+    with hardware_open(build_service(config)) as service:
         enrolments = EnrolmentService(service)
         enrolment = enrolments.create(subject="enrol-77", fingers=[2, 3], attempts=1)["id"]
         first = enrolments.submit_attempt(enrolment)["id"]
@@ -79,42 +76,20 @@ def test_an_enrolment_with_a_capture_waiting_is_not_deleted_at_all(config):
         with pytest.raises(NotFound):
             enrolments.get(enrolment)
         assert first not in service.store.ids()
-    finally:
-        service._close_hardware()
-        service.pipeline.stop()
 
 
-@pytest.fixture
-def remountable(tmp_path):
-    """A small tmpfs that the test can remount read-only under a running service."""
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root (CI runs as root)")
-    mount_point = tmp_path / "store-fs"
-    mount_point.mkdir()
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(mount_point)], check=True)
-    try:
-        yield mount_point
-    finally:
-        subprocess.run(["umount", str(mount_point)], check=True)
-
-
-def test_a_store_remounted_read_only_is_storage_unavailable_not_an_internal_error(tmp_path, remountable):
+def test_a_store_remounted_read_only_is_storage_unavailable_not_an_internal_error(tmp_path, tmpfs):
+    filesystem = tmpfs(16)
     config = AppConfig(**deep_merge(deep_merge(SMALL_RIG, private_state(tmp_path)),
-                                    {"store": {"path": str(remountable / "store"), "min_free_bytes": 0}}))
-    service = build_service(config)
-    assert service._open_hardware()
-    subprocess.run(["mount", "-o", "remount,ro", str(remountable)], check=True)
-    try:
+                                    {"store": {"path": str(filesystem / "store"), "min_free_bytes": 0}}))
+    with hardware_open(build_service(config)) as service:
+        subprocess.run(["mount", "-o", "remount,ro", str(filesystem)], check=True)  # as a failing disk is
         with pytest.raises(StorageUnavailable, match="Read-only file system"):
             service.submit(CaptureRequest())
         job = Job(id=new_capture_id(), request=CaptureRequest())
         service._execute(job)
         assert (job.state, job.error["type"]) == ("failed", "storage_unavailable"), job.error
         assert service.rig_state == "idle"
-    finally:
-        subprocess.run(["mount", "-o", "remount,rw", str(remountable)], check=True)
-        service._close_hardware()
-        service.pipeline.stop()
 
 
 def test_a_store_whose_folder_vanished_is_storage_unavailable(config):
@@ -157,9 +132,7 @@ def test_a_record_stored_after_its_job_was_deleted_is_removed_again(config, monk
 
 
 def test_an_enrolment_whose_accepted_print_was_deleted_says_so_and_sends_no_transaction_without_it(config):
-    service = build_service(config)
-    assert service._open_hardware()
-    try:
+    with hardware_open(build_service(config)) as service:
         enrolments = EnrolmentService(service)
         enrolment = enrolments.create(subject="enrol-78", fingers=[2], attempts=1)["id"]
         capture = enrolments.submit_attempt(enrolment)["id"]
@@ -171,6 +144,3 @@ def test_an_enrolment_whose_accepted_print_was_deleted_says_so_and_sends_no_tran
         assert attempt["state"] == "lost" and attempt["reasons"][0]["code"] == "capture_lost"
         with pytest.raises(RigBusy, match=f"the print of right_index \\(capture {capture}\\) is no longer stored"):
             enrolments.transaction(enrolment)
-    finally:
-        service._close_hardware()
-        service.pipeline.stop()
