@@ -51,10 +51,11 @@ class Section(BaseModel):
     def _no_boolean_for_other_types(cls, data: Any) -> Any:
         if isinstance(data, dict):
             for key, value in data.items():
-                if isinstance(value, bool) and key in cls.model_fields:
+                items = value if isinstance(value, list) else [value]  # a list's items too: [true, 1.5]
+                if any(isinstance(item, bool) for item in items) and key in cls.model_fields:
                     admitted = _annotation_parts(cls.model_fields[key].annotation)
                     if bool not in admitted and Any not in admitted:
-                        raise ValueError(f"{key} must not be true or false")
+                        raise ValueError(f"{key} must not {'hold' if items is value else 'be'} true or false")
         return data
 
 

@@ -76,6 +76,7 @@ def test_a_bad_environment_value_names_the_variable_or_key(write_config, monkeyp
         ({"capture": {"setle_ms": 3}}, "capture.setle_ms: unknown key"),
         ({"leds": {"backend": "laser"}}, "leds"),
         ({"interchange": {"capture_device_id": 4096}}, "interchange.capture_device_id = 4096"),
+        ({"simulator": {"ridge_period_range_mm": [True, 1.5]}}, "ridge_period_range_mm must not hold true or false"),
         ({"interchange": {"device_serial": "SN\x1d9.999:X"}}, "interchange.device_serial = 'SN\\x1d9.999:X'"),
     ],
 )
