@@ -118,6 +118,8 @@ def test_diligent_layout(tmp_path):
     assert data.frames.shape == (4, 30, 20) and data.pixel_pitch_mm is None
     assert np.allclose(data.lights.intensities, 2.0)
     assert data.mask.all()
+    np.savetxt(folder / "light_intensities.txt", np.array([1.0, 2.0, 3.0, 4.0]))  # one column, one per image
+    assert np.allclose(read_input_folder(folder).lights.intensities, [1.0, 2.0, 3.0, 4.0])
     np.savetxt(folder / "light_directions.txt", np.array(DIRECTIONS[:3]))
     with pytest.raises(BadInput, match="4 images in filenames.txt but 3 light directions"):
         read_diligent_folder(folder)

@@ -6,6 +6,7 @@ import json
 import shutil
 
 import nistitl
+import PIL.Image
 import pytest
 
 from appliance.cli import main
@@ -98,6 +99,17 @@ def test_export_refuses_a_results_folder_it_did_not_write_naming_what_is_wrong(r
         assert appliance("export", str(copied), "--format", fmt, "--out", str(tmp_path / f"out.{fmt}")) == 2
         assert names in capsys.readouterr().err
     assert not list(tmp_path.glob("out.*"))
+
+
+def test_export_refuses_a_print_declared_at_another_resolution(results, capsys, tmp_path):
+    folder, appliance, _ = results
+    copied = tmp_path / "res"
+    shutil.copytree(folder / "res", copied)
+    image = PIL.Image.open(copied / "fingerprint.png")
+    image.load()
+    image.save(copied / "fingerprint.png", dpi=(300, 300))
+    assert appliance("export", str(copied), "--format", "iso19794-4", "--out", str(tmp_path / "x.fir")) == 2
+    assert "fingerprint.png is at 300 ppi" in capsys.readouterr().err
 
 
 def test_export_refuses_a_folder_name_or_out_path_it_cannot_use(results, capsys, tmp_path):

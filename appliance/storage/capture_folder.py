@@ -430,7 +430,7 @@ def read_diligent_folder(
 
 def _read_table(path: Path, *, columns: int | None) -> np.ndarray:
     try:
-        table = np.atleast_2d(np.loadtxt(path, dtype=float, encoding="utf-8"))
+        table = np.loadtxt(path, dtype=float, encoding="utf-8", ndmin=2)  # a column stays a column
     except (ValueError, UnicodeDecodeError) as exc:
         raise BadInput(f"{path.name}: not a table of numbers ({exc})") from None
     if columns is not None and table.shape[1] != columns:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import io
 import json
 from typing import Any
 
@@ -17,6 +18,7 @@ from appliance.config import InterchangeConfig
 from appliance.errors import BadInput, NotFound
 from appliance.interchange import an2, iso19794_4, nbis_engine
 from appliance.interchange.fingers import check_subject, finger_name
+from appliance.interchange.resolution import is_matching_resolution
 from appliance.interchange.wsq import MEDIA_TYPE as WSQ_MEDIA_TYPE
 from appliance.interchange.wsq import encode_wsq
 from appliance.storage import formats
@@ -77,6 +79,9 @@ def read_print(read: Reader, *, source_file: str, captured_utc: dt.datetime) -> 
         raise BadInput(str(exc)) from None
     if image.dtype != np.uint8 or image.ndim != 2:
         raise BadInput(f"fingerprint.png must be 8-bit greyscale, got {image.dtype} with shape {image.shape}")
+    ppi = _declared_ppi(png)
+    if ppi is not None and not is_matching_resolution(ppi):  # the records would say 500
+        raise BadInput(f"fingerprint.png is at {ppi:.0f} ppi; the interchange records are 500 ppi prints")
     return StoredPrint(
         image=image,
         finger=finger,
@@ -85,6 +90,18 @@ def read_print(read: Reader, *, source_file: str, captured_utc: dt.datetime) -> 
         captured_utc=captured_utc,
         source_file=source_file,
     )
+
+
+def _declared_ppi(png: bytes) -> float | None:
+    """The resolution a PNG's pHYs declares (Pillow reads the header only), if any."""
+    import PIL.Image
+
+    try:
+        with PIL.Image.open(io.BytesIO(png), formats=["PNG"]) as image:
+            dpi = image.info.get("dpi")
+    except (OSError, ValueError):  # OpenCV read it already; a header Pillow balks at declares nothing
+        return None
+    return float(dpi[0]) if dpi else None
 
 
 def _is_int(value: Any) -> bool:
