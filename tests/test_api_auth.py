@@ -126,8 +126,10 @@ def test_the_key_is_checked_before_the_request_is_validated(keyed):
         client.get("/v1/status", params={"api_key": "x"}),
         client.get("/v1/captures", params={"limit": "many"}),
         client.post("/v1/captures", params={"force": "1"}, json={"leds": "all"}),
+        client.patch("/v1/status"),  # a method the path lacks: no 405 listing its methods
     ):
         assert response.status_code == 401, response.text
+    assert client.patch("/v1/status", headers={"X-API-Key": reader}).status_code == 405
     refused = client.post("/v1/captures", headers={"X-API-Key": reader}, json={"leds": "all"})
     assert refused.status_code == 403
     assert client.get("/v1/status", params={"api_key": "x"}, headers={"X-API-Key": reader}).status_code == 422

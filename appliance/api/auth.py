@@ -12,7 +12,7 @@ from fastapi.security import APIKeyHeader
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from appliance.api.problems import refuse
-from appliance.api.routes import matching_route
+from appliance.api.routes import matching_route, routes_on_path
 from appliance.errors import ApplianceError, CsrfRejected, Forbidden, Unauthorized
 from appliance.service.keys import KeyRing, Role
 from appliance.service.sessions import Session, Sessions
@@ -106,8 +106,10 @@ def requires(role: Role):
 
 
 def required_role(scope: Scope) -> Role | None:
-    """The role the route serving ``scope`` requires; None for an open route or no route."""
-    route = matching_route(scope)
+    """The role the route serving ``scope`` requires; for a method the path lacks, that of
+    the path's first route (a client without a key learns no route's methods from a 405);
+    None for an open route or no route."""
+    route = matching_route(scope) or next(iter(routes_on_path(scope)), None)
     roles = (getattr(d.call, "role", None) for d in (route.dependant.dependencies if route else ()))
     return next((role for role in roles if role is not None), None)
 

@@ -34,13 +34,18 @@ def matching_route(scope: Scope) -> APIRoute | None:
     return None
 
 
+def routes_on_path(scope: Scope) -> list[APIRoute]:
+    """Every route on this request's path, whatever its method."""
+    return [route for prefix, route in scope["app"].state.api_routes
+            if _matches(prefix, route, {**scope, "method": next(iter(route.methods))})]
+
+
 def allowed_methods(scope: Scope) -> list[str]:
     """Every method some route offers on this request's path (RFC 9110 wants them all in
     ``Allow``), HEAD wherever GET is."""
     methods: set[str] = set()
-    for prefix, route in scope["app"].state.api_routes:
-        if _matches(prefix, route, {**scope, "method": next(iter(route.methods))}):
-            methods |= route.methods
+    for route in routes_on_path(scope):
+        methods |= route.methods
     if "GET" in methods:
         methods.add("HEAD")
     return sorted(methods)
