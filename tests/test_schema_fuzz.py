@@ -8,6 +8,7 @@ import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis.specs.openapi.checks import positive_data_acceptance
 
+from appliance.api.preview_routes import START_S
 from appliance.service.keys import KeyFile
 from tests.conftest import small_rig_config
 from tests.service_process import running_daemon
@@ -42,5 +43,7 @@ def test_api_conforms_to_its_schema(case):
         # Frames keep coming, so no read timeout ends it; tests/test_preview.py reads that stream.
         return
     # The event stream never ends: read it for half a second (its first event comes at once).
-    stream = {"timeout": 0.5} if case.operation.path == "/v1/events" else {}
+    # A preview frame is waited for up to START_S before a 503: the client waits longer.
+    timeouts = {"/v1/events": 0.5, "/v1/preview.jpg": START_S + 10}
+    stream = {"timeout": timeouts[case.operation.path]} if case.operation.path in timeouts else {}
     case.call_and_validate(headers=OPERATOR_KEY, excluded_checks=excluded, **stream)

@@ -11,7 +11,7 @@ from typing import Any
 
 from appliance.errors import BadInput
 from appliance.interchange import nbis_engine
-from appliance.interchange.reference_worker import WSQ_MAGIC, reference_template
+from appliance.interchange.reference_worker import PNG_MAGIC, WSQ_MAGIC, reference_template
 
 TEMPLATE_MAGIC = b"FMR\x00"
 # Fewer minutiae than this and Bozorth3's score means nothing: not a usable fingerprint.
@@ -24,9 +24,12 @@ def minutiae_of(data: bytes, *, what: str = "reference") -> tuple[Any, str]:
     come from outside, and NBIS's C code is what reads them."""
     if data.startswith(TEMPLATE_MAGIC):
         return _enough(nbis_engine.load_template(data, what=what), what=what), "iso19794-2"
-    nbis_engine.require()  # before a child is started for nothing
+    # Checked before a child is started for nothing.
+    kind = "wsq" if data.startswith(WSQ_MAGIC) else "png" if data.startswith(PNG_MAGIC) else None
+    if kind is None:
+        raise BadInput(f"{what} must be a PNG or WSQ print at 500 ppi or an ISO/IEC 19794-2 template", field=what)
+    nbis_engine.require()
     template = reference_template(data, what=what)
-    kind = "wsq" if data.startswith(WSQ_MAGIC) else "png"
     return _enough(nbis_engine.load_template(template, what=what), what=what), kind
 
 

@@ -122,12 +122,7 @@ def _wsq_print(data: bytes, *, what: str):
 
 
 def _template(data: bytes, *, what: str) -> bytes:
-    if data.startswith(WSQ_MAGIC):
-        read = _wsq_print
-    elif data.startswith(PNG_MAGIC):
-        read = _png_print
-    else:
-        raise BadInput(f"{what} must be a PNG or WSQ print at 500 ppi or an ISO/IEC 19794-2 template", field=what)
+    read = _wsq_print if data.startswith(WSQ_MAGIC) else _png_print  # the caller knows it is one of them
     _limit_memory()
     try:
         return nbis_engine.iso19794_2_template(read(data, what=what))
