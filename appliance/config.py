@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from firmware_protocol.constants import HEARTBEAT_PERIOD_MS, HOST_ACK_TIMEOUT_MS, HOST_RETRIES, WATCHDOG_TIMEOUT_MS
 
 from appliance.errors import ConfigError
-from appliance.validation import PITCH_RANGE_MM
+from appliance.validation import NO_CONTROL_CHARACTERS, PITCH_RANGE_MM
 
 SYSTEM_CONFIG = Path("/etc/appliance/config.yaml")
 
@@ -476,9 +476,6 @@ class QualityConfig(Section):
     match_threshold: int = Field(
         40, ge=0, description="Bozorth3 score at or above which a verification says the fingers match."
     )
-
-
-NO_CONTROL_CHARACTERS = r"^[^\x00-\x1f\x7f]*$"
 
 
 class InterchangeConfig(Section):

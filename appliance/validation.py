@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,13 @@ MAX_DOCUMENT_BYTES = 16 * 1024 * 1024  # a capture.json of the largest allowed r
 # One pixel on the reference plane, mm: 1 um to 0.25 mm (100 ppi; the 500 ppi print of a
 # coarser pitch is mostly interpolation, and at 10 mm its arrays would take 40 GB).
 PITCH_RANGE_MM = (1e-3, 0.25)
+# Text without C0 control characters or DEL, as a pattern (for pydantic's ``pattern=``):
+# what ANSI/NIST-ITL fields can hold, their separators being 0x1C-0x1F.
+NO_CONTROL_CHARACTERS = r"^[^\x00-\x1f\x7f]*$"
+
+
+def has_control_characters(text: str) -> bool:
+    return re.fullmatch(NO_CONTROL_CHARACTERS, text) is None
 
 
 def _finite(value: int | float) -> bool:

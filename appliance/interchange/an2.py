@@ -28,6 +28,7 @@ import nistitl
 
 from appliance.errors import BadInput
 from appliance.interchange.fingers import finger_position
+from appliance.validation import has_control_characters
 
 MEDIA_TYPE = "application/octet-stream"
 VERSION = "0500"  # ANSI/NIST-ITL 1-2011
@@ -98,7 +99,7 @@ def _type14(index: int, finger: FingerImage, header: TransactionHeader) -> nisti
 def _check_text(name: str, value: str) -> None:
     """``BadInput`` if ``value`` holds a control character: the four separators (0x1C-0x1F)
     end fields and records, so one inside a value would forge the fields after it."""
-    if any(ord(character) < 0x20 or ord(character) == 0x7F for character in value):
+    if has_control_characters(value):
         raise BadInput(f"{name} may not hold control characters (ANSI/NIST-ITL separators among them)", field=name)
 
 

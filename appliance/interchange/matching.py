@@ -10,10 +10,9 @@ from __future__ import annotations
 from typing import Any
 
 from appliance.errors import BadInput
-from appliance.interchange import nbis_engine
+from appliance.interchange import iso19794_2, nbis_engine
 from appliance.interchange.reference_worker import PNG_MAGIC, WSQ_MAGIC, reference_template
 
-TEMPLATE_MAGIC = b"FMR\x00"
 # Fewer minutiae than this and Bozorth3's score means nothing: not a usable fingerprint.
 MIN_MINUTIAE = 8
 
@@ -22,7 +21,7 @@ def minutiae_of(data: bytes, *, what: str = "reference") -> tuple[Any, str]:
     """The minutiae of a reference and its kind (``png``, ``wsq`` or ``iso19794-2``). A print
     is decoded and its minutiae found in a child process (``reference_worker``): its bytes
     come from outside, and NBIS's C code is what reads them."""
-    if data.startswith(TEMPLATE_MAGIC):
+    if data.startswith(iso19794_2.FORMAT_ID):
         return _enough(nbis_engine.load_template(data, what=what), what=what), "iso19794-2"
     # Checked before a child is started for nothing.
     kind = "wsq" if data.startswith(WSQ_MAGIC) else "png" if data.startswith(PNG_MAGIC) else None

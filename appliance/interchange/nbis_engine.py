@@ -123,6 +123,14 @@ def require() -> None:
         raise NbisUnavailable(UNAVAILABLE_REASON or "nbis-py unavailable")
 
 
+def check_print_size(width: int, height: int, *, what: str) -> None:
+    """``BadInput`` naming ``what`` unless both sides are ``MIN_PRINT_SIDE_PX`` to
+    ``MAX_PRINT_SIDE_PX``: what every print must be before MINDTCT or NFIQ 2 sees it."""
+    if not all(MIN_PRINT_SIDE_PX <= side <= MAX_PRINT_SIDE_PX for side in (width, height)):
+        raise BadInput(f"{what} must be {MIN_PRINT_SIDE_PX} to {MAX_PRINT_SIDE_PX} pixels on each side at 500 ppi, "
+                       f"got {width} x {height}", field=what)
+
+
 def _png(image: np.ndarray, *, what: str = "print") -> bytes:
     # Imported here: reconstruct starts NFIQ 2's model (``prepare_nfiq2``) before numpy and
     # OpenCV load, so that the model builds while they do.
@@ -131,9 +139,7 @@ def _png(image: np.ndarray, *, what: str = "print") -> bytes:
 
     if image.dtype != np.uint8 or image.ndim != 2:
         raise BadInput(f"a print must be an 8-bit greyscale image, got {image.dtype} with shape {image.shape}")
-    if not all(MIN_PRINT_SIDE_PX <= side <= MAX_PRINT_SIDE_PX for side in image.shape):
-        raise BadInput(f"{what} must be {MIN_PRINT_SIDE_PX} to {MAX_PRINT_SIDE_PX} pixels on each side at 500 ppi, "
-                       f"got {image.shape[1]} x {image.shape[0]}", field=what)
+    check_print_size(image.shape[1], image.shape[0], what=what)
     ok, encoded = cv2.imencode(".png", image)
     if not ok:
         raise BadInput("the print could not be encoded")

@@ -84,19 +84,12 @@ def _check_ppi(ppi: float | None, *, what: str) -> None:
         raise BadInput(f"{what} is at {ppi:.0f} ppi; it must be a 500 ppi print", field=what)
 
 
-def _check_size(width: int, height: int, *, what: str) -> None:
-    low, high = nbis_engine.MIN_PRINT_SIDE_PX, nbis_engine.MAX_PRINT_SIDE_PX
-    if not all(low <= side <= high for side in (width, height)):
-        raise BadInput(f"{what} must be {low} to {high} pixels on each side at 500 ppi, got {width} x {height}",
-                       field=what)
-
-
 def _png_print(data: bytes, *, what: str):
     """An 8-bit print from PNG bytes: 16-bit greys scaled, not clipped (Pillow's "L" of a
     16-bit image is 255 wherever the value passes 255), colour and palettes to grey."""
     try:
         with PIL.Image.open(io.BytesIO(data), formats=["PNG"]) as image:
-            _check_size(*image.size, what=what)
+            nbis_engine.check_print_size(*image.size, what=what)
             dpi = image.info.get("dpi")
             if image.mode.startswith("I"):
                 grey = (np.asarray(image, dtype=np.uint32) >> 8).clip(0, 255).astype(np.uint8)
@@ -114,7 +107,7 @@ def _wsq_print(data: bytes, *, what: str):
     size = wsq_size(data)
     if size is None:
         raise BadInput(f"{what} is not a readable WSQ file (no frame header)", field=what)
-    _check_size(*size, what=what)
+    nbis_engine.check_print_size(*size, what=what)
     declared = wsq_ppi(data)
     if declared is not None:  # WSQ without a NISTCOM comment is 500 ppi by the FBI's rule
         _check_ppi(declared, what=what)
