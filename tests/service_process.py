@@ -9,7 +9,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import httpx
@@ -31,11 +31,14 @@ def free_port() -> int:
 class Daemon:
     """A daemon child process; its combined output is collected as it runs."""
 
-    def __init__(self, config_path: Path, *, env: dict[str, str] | None = None, port: int | None = None) -> None:
+    def __init__(self, config_path: Path, *, env: dict[str, str] | None = None, port: int | None = None,
+                 launcher: Sequence[str] = ()) -> None:
         self.port = port or free_port()
         self.base = f"http://127.0.0.1:{self.port}"
+        # ``launcher``: interpreter arguments that start the daemon's own (``-m tests.write_execute``).
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "appliance", "--config", str(config_path), "serve", "--port", str(self.port)],
+            [sys.executable, *launcher, "-m", "appliance", "--config", str(config_path), "serve", "--port",
+             str(self.port)],
             env=subprocess_env(env),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -98,14 +101,15 @@ class Daemon:
 
 @contextlib.contextmanager
 def running_daemon(
-    config_path: Path, *, env: dict[str, str] | None = None, timeout_s: float = 30.0, port: int | None = None
+    config_path: Path, *, env: dict[str, str] | None = None, timeout_s: float = 30.0, port: int | None = None,
+    launcher: Sequence[str] = (),
 ) -> Iterator[Daemon]:
     """Start the daemon (on ``port``, else a free one), wait until ``/healthz`` answers, yield it, stop it.
 
     A free port that another process takes before the daemon binds it gets the daemon's
     exit 2 ("the port is in use"): then it starts again on another."""
     for attempt in range(PORT_ATTEMPTS):
-        daemon = Daemon(config_path, env=env, port=port)
+        daemon = Daemon(config_path, env=env, port=port, launcher=launcher)
         try:
             daemon.wait_healthy(timeout_s)
             break
