@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from firmware_protocol.constants import HEARTBEAT_PERIOD_MS, HOST_ACK_TIMEOUT_MS, HOST_RETRIES, WATCHDOG_TIMEOUT_MS
 
@@ -38,6 +38,18 @@ def _annotation_parts(annotation: Any) -> list[Any]:
     if typing.get_origin(annotation) is Literal:
         return [type(argument) for argument in arguments]
     return [part for argument in arguments for part in _annotation_parts(argument)]
+
+
+def _non_empty_path(value: Any) -> Any:
+    # Path("") is the working directory: an empty value would put the store, or look for
+    # the keys, wherever the daemon happened to be started.
+    if isinstance(value, str) and not value.strip():
+        raise ValueError("must not be empty: give a path")
+    return value
+
+
+# A file or folder the configuration names.
+ConfigPath = Annotated[Path, BeforeValidator(_non_empty_path)]
 
 
 class Section(BaseModel):
@@ -60,11 +72,11 @@ class Section(BaseModel):
 
 
 class ApiConfig(Section):
-    host: str = Field("127.0.0.1", description="Address to bind; loopback by default. Any other needs API keys.")
+    host: str = Field("127.0.0.1", min_length=1, description="Address to bind; loopback by default. Any other needs API keys.")
     port: int = Field(8321, ge=1, le=65535, description="TCP port.")
-    unix_socket: Path | None = Field(None, description="Serve on this unix socket instead of host and port.")
+    unix_socket: ConfigPath | None = Field(None, description="Serve on this unix socket instead of host and port.")
     queue_size: int = Field(4, ge=1, le=64, description="Captures that may wait behind the running one.")
-    keys_file: Path = Field(
+    keys_file: ConfigPath = Field(
         Path("api-keys.json"), description="Hashed API keys (see `appliance keys`); absent or empty means no auth."
     )
     max_body_bytes: int = Field(
@@ -79,7 +91,7 @@ class ApiConfig(Section):
 
 
 class StoreConfig(Section):
-    path: Path = Field(Path("captures"), description="State directory holding every capture and the calibration.")
+    path: ConfigPath = Field(Path("captures"), description="State directory holding every capture and the calibration.")
     keep_captures: int = Field(200, ge=1, description="Oldest captures beyond this count are deleted.")
     max_bytes: int = Field(
         2 * 1024**3, ge=1024**2, description="Oldest captures are deleted while the store is bigger than this."
@@ -90,7 +102,7 @@ class StoreConfig(Section):
     min_free_bytes: int = Field(
         64 * 1024**2, ge=0, description="A capture fails with storage_full rather than fill the disk below this."
     )
-    encryption_key_file: Path | None = Field(
+    encryption_key_file: ConfigPath | None = Field(
         None, description="32-byte AES-256-GCM key (raw or hex); when set, every stored file is encrypted."
     )
 
@@ -258,7 +270,7 @@ class LedLinkTimingConfig(Section):
 
 class SerialLedsConfig(LedLinkTimingConfig):
     backend: Literal["serial"] = "serial"
-    port: str = Field(description="Serial device, preferably its stable /dev/serial/by-id/... link.")
+    port: str = Field(min_length=1, description="Serial device, preferably its stable /dev/serial/by-id/... link.")
     baud: int = Field(115200, gt=0, description="Baud rate, bit/s (ignored by USB CDC-ACM devices).")
 
 
@@ -284,7 +296,7 @@ class V4l2CameraConfig(Section):
 
     backend: Literal["v4l2"]
     device: str = Field(
-        description="Device node, preferably a stable /dev/v4l/by-id/... link; a bare number is /dev/videoN."
+        min_length=1, description="Device node, preferably a stable /dev/v4l/by-id/... link; a bare number is /dev/videoN."
     )
     width: int = Field(ge=16, le=8192, description="Frame width, pixels.")
     height: int = Field(ge=16, le=8192, description="Frame height, pixels.")
@@ -350,7 +362,7 @@ class ImageSequenceCameraConfig(Section):
 
     backend: Literal["image_sequence"]
     source: str = Field(
-        description="Image pattern such as recording/frame%03d.png (CAP_IMAGES), or a video file (e.g. FFV1 .mkv)."
+        min_length=1, description="Image pattern such as recording/frame%03d.png (CAP_IMAGES), or a video file (e.g. FFV1 .mkv)."
     )
     width: int = Field(ge=1, le=8192, description="Frame width, pixels.")
     height: int = Field(ge=1, le=8192, description="Frame height, pixels.")

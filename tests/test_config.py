@@ -58,6 +58,12 @@ def test_environment_overrides_merge_into_the_file_and_take_json_where_a_key_hol
     ("APPLIANCE_CAMERA__BIT_DEPTH", "9", "(set by APPLIANCE_CAMERA__BIT_DEPTH)"),
     ("APPLIANCE_API", '{"port": "abc"}', "api.port = 'abc': Input should be a valid integer, unable to parse "
                                           "string as an integer (set by APPLIANCE_API)"),
+    # An empty path is the working directory, an empty host every address: both refused.
+    ("APPLIANCE_STORE__PATH", "", "store.path = '': Value error, must not be empty: give a path "
+                                  "(set by APPLIANCE_STORE__PATH)"),
+    ("APPLIANCE_API__KEYS_FILE", " ", "api.keys_file = ' ': Value error, must not be empty"),
+    ("APPLIANCE_STORE__ENCRYPTION_KEY_FILE", "", "store.encryption_key_file = '': Value error, must not be empty"),
+    ("APPLIANCE_API__HOST", "", "api.host = '': String should have at least 1 character (set by APPLIANCE_API__HOST)"),
 ])
 def test_a_bad_environment_value_names_the_variable_or_key(write_config, monkeypatch, name, value, expected):
     path = write_config({})
@@ -78,6 +84,9 @@ def test_a_bad_environment_value_names_the_variable_or_key(write_config, monkeyp
         ({"interchange": {"capture_device_id": 4096}}, "interchange.capture_device_id = 4096"),
         ({"simulator": {"ridge_period_range_mm": [True, 1.5]}}, "ridge_period_range_mm must not hold true or false"),
         ({"interchange": {"device_serial": "SN\x1d9.999:X"}}, "interchange.device_serial = 'SN\\x1d9.999:X'"),
+        ({"api": {"unix_socket": ""}}, "api.unix_socket = '': Value error, must not be empty: give a path"),
+        ({"leds": {"backend": "serial", "port": ""}}, "leds.serial.port = ''"),
+        ({"camera": {"backend": "v4l2", "device": "", "width": 640, "height": 480}}, "camera.v4l2.device = ''"),
     ],
 )
 def test_wrong_value_names_key_value_and_allowed(write_config, extra, expected):
