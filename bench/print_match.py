@@ -220,6 +220,10 @@ def score(finger_id: int, size: str, image: np.ndarray | None, figures: dict, tr
     if detail:
         row["truth_nfiq2_changed"] = nfiq2_under_changes(truth.image)
     if image is None:
+        # A failure to acquire counts in every median and worst figure as the worst print
+        # there is (as ISO/IEC 19795-1 counts it against a system's rates), not left out.
+        row.update(minutiae=0, genuine=0, genuine_share=0.0, impostors=[], nfiq2=0, area_ratio=0.0, coverage=0.0,
+                   spacing_max_pct=float("nan"), spacing_median_pct=float("nan"))
         return row
     probe = nbis_engine.minutiae(image)
     usable = image < 255
@@ -269,19 +273,18 @@ def print_tables(rows: list[dict], sizes: list[str], *, per_finger: bool, finger
     print(header)
     print("-" * len(header))
     for size in sizes:
-        made = [r for r in rows if r["size"] == size and r["made"]]
-        if not made:
-            print(f"{size:>5}{0:>8}")
-            continue
-        drops = [r["truth_nfiq2"] - r["nfiq2"] for r in made if r["nfiq2"] is not None and r["truth_nfiq2"] is not None]
-        print(f"{size:>5}{len(made):>8}{_median(made, 'minutiae'):>10.0f}{_median(made, 'truth_minutiae'):>7.0f}"
-              f"{_median(made, 'genuine_share'):>14.2f}{min(r['genuine_share'] for r in made):>7.2f}"
-              f"{max(max(r['impostors'], default=0) for r in made):>14}"
-              f"{_median(made, 'nfiq2'):>7.0f}{_median(made, 'truth_nfiq2'):>7.0f}"
+        of_size = [r for r in rows if r["size"] == size]  # a finger without a print counts as its worst
+        spaced = [r for r in of_size if r["made"]] or [{"spacing_median_pct": float("nan"), "spacing_max_pct": float("nan")}]
+        drops = [r["truth_nfiq2"] - r["nfiq2"] for r in of_size if r["nfiq2"] is not None and r["truth_nfiq2"] is not None]
+        print(f"{size:>5}{sum(r['made'] for r in of_size):>8}{_median(of_size, 'minutiae'):>10.0f}"
+              f"{_median(of_size, 'truth_minutiae'):>7.0f}"
+              f"{_median(of_size, 'genuine_share'):>14.2f}{min(r['genuine_share'] for r in of_size):>7.2f}"
+              f"{max(max(r['impostors'], default=0) for r in of_size):>14}"
+              f"{_median(of_size, 'nfiq2'):>7.0f}{_median(of_size, 'truth_nfiq2'):>7.0f}"
               f"{(max(drops) if drops else float('nan')):>12.0f}"
-              f"{_median(made, 'area_ratio'):>12.2f}{_median(made, 'coverage'):>8.2f}"
-              f"{min(r['coverage'] for r in made):>7.2f}"
-              f"{_median(made, 'spacing_median_pct'):>15.2f}{max(r['spacing_max_pct'] for r in made):>9.2f}")
+              f"{_median(of_size, 'area_ratio'):>12.2f}{_median(of_size, 'coverage'):>8.2f}"
+              f"{min(r['coverage'] for r in of_size):>7.2f}"
+              f"{_median(spaced, 'spacing_median_pct'):>15.2f}{max(r['spacing_max_pct'] for r in spaced):>9.2f}")
 
 
 def print_nfiq2_detail(rows: list[dict], sizes: list[str], *, top: int = 5) -> None:

@@ -4,7 +4,7 @@ import pytest
 
 pytest.importorskip("nbis")  # NIST's tools ship for x86-64 only
 
-from bench.print_match import score_prints, truth_prints  # noqa: E402
+from bench.print_match import print_tables, score, score_prints, truth_prints  # noqa: E402
 
 
 def test_every_print_is_scored_against_every_other_fingers_truth_print():
@@ -14,3 +14,18 @@ def test_every_print_is_scored_against_every_other_fingers_truth_print():
     ids = [3, 1, 2]
     rows = score_prints(ids, ["0.3"], *truth_prints(ids), surface="truth", detail=False)
     assert [(row["finger"], len(row["impostors"])) for row in rows] == [(3, 2), (1, 2), (2, 2)]
+
+
+def test_a_finger_without_a_print_counts_as_its_worst_in_the_summary(capsys):
+    # The medians and worst figures were taken over the prints made, so a finger that got
+    # none vanished from them (seen only in the prints count).
+    ids = [1, 2]
+    truths, truth_minutiae = truth_prints(ids)
+    rows = [score(1, "0.3", truths[1].image, {}, truths, truth_minutiae),
+            score(2, "0.3", None, {"reason": "usable area too small"}, truths, truth_minutiae)]
+    print_tables(rows, ["0.3"], per_finger=False, fingers=2)
+    summary = capsys.readouterr().out.strip().splitlines()[-1].split()
+    prints, worst_share, worst_cover = int(summary[1]), float(summary[5]), float(summary[12])
+    assert prints == 1 and worst_share == 0.0 and worst_cover == 0.0, summary
+    # The worst NFIQ 2 drop is the whole truth print's score.
+    assert int(summary[9]) == rows[1]["truth_nfiq2"]

@@ -28,12 +28,14 @@ def run(config: AppConfig):
     ("distant", "lambertian"), ("near", "lambertian"),
     ("near", "lambertian+specular"),  # the default skin: an oil film's highlights to reject
 ])
-def test_mean_angular_error_below_2_degrees(light_model, reflectance):
+def test_mean_angular_error_below_1_5_degrees(light_model, reflectance):
     # Measured 0.98, 0.98 and 1.17 degrees; nearly all the finger is evaluated (99 %).
+    # Without the specular cone the default skin gives 2.10 degrees, without any specular
+    # rejection 3.99.
     config = AppConfig(rig={"light_model": light_model}, simulator={"reflectance": reflectance})
     result, figures, truth = run(config)
     assert figures["evaluated_pixels"] > 0.9 * truth["mask"].sum()
-    assert figures["mean_angular_error_deg"] < 2.0, figures
+    assert figures["mean_angular_error_deg"] < 1.5, figures
     assert np.isnan(result.depth[~result.mask]).all()
     assert np.isfinite(result.depth[result.mask]).all()
 
@@ -65,6 +67,9 @@ def test_led_subsets_solve_what_they_light_and_mark_the_rest(leds):
     figures = accuracy_figures(result.normals, result.depth, result.mask, moderate, solved=result.confidence > 0)
     assert figures["solved_share"] > 0.8
     assert figures["mean_angular_error_deg"] < 3.0, figures
+    # The unsolved pixels' filled normals are far off (measured 7.6 and 3.8 degrees over all
+    # the moderate skin, against 1.39 and 1.61 solved): reported beside, never hidden.
+    assert figures["mask_mean_angular_error_deg"] > figures["mean_angular_error_deg"] + 1.0, figures
     unsolved = result.mask & (result.confidence == 0)
     assert np.isfinite(result.normals[unsolved]).all()  # filled from neighbours, not NaN
     assert (result.lights_used[unsolved] == 0).all()

@@ -123,14 +123,17 @@ def test_mask_grows_only_into_dim_skin_joined_to_the_finger():
     assert not mask[:, 110:].any() and not mask[:, :29].any() and not mask[:19].any()
 
 
-def test_print_keeps_ridge_spacing_within_5_percent_out_to_the_edges(default_capture):
+def test_print_keeps_ridge_spacing_within_3_percent_out_to_the_edges_at_true_scale(default_capture):
     world, _, _, _, result = default_capture
     blocks = block_figures(result.fingerprint, result.fingerprint < 255, pitch_mm=PPI_500_MM)
     assert blocks.usable.sum() >= 30
     truth = world.truth_print()
-    error = np.abs(spacing_errors(result.fingerprint, result.fingerprint < 255, truth.image, truth.mask,
-                                  pitch_mm=PPI_500_MM))
-    assert error.size >= 30 and error.max() < 0.05, error.max()
+    error = spacing_errors(result.fingerprint, result.fingerprint < 255, truth.image, truth.mask,
+                           pitch_mm=PPI_500_MM)
+    # Measured: 1.01 % at worst, -0.09 % median. The print resized by 2 % gives 2.7 % and
+    # +1.9 %: the signed median is the print's scale, which must be 500 ppi within 1 %.
+    assert error.size >= 30 and np.abs(error).max() < 0.03, np.abs(error).max()
+    assert abs(np.median(error)) < 0.01, np.median(error)
     # Blocks far from the print's centre line (the finger's steep sides) count too.
     columns = blocks.centres_px[blocks.usable, 1]
     spread = np.abs(columns - np.median(columns)) * PPI_500_MM

@@ -44,7 +44,9 @@ def accuracy_figures(
 
     With ``solved`` (pixels that had a normal of their own, confidence > 0) the angular
     errors are over those, and ``solved_share`` says what share of the common mask they
-    cover; depth is judged everywhere, since every pixel has one.
+    cover; ``mask_mean_angular_error_deg`` is the mean over the whole common mask, the
+    unsolved pixels' filled normals too, so a capture that solved little cannot look good.
+    Depth is judged everywhere, since every pixel has one.
     """
     common = mask & truth["mask"] & np.isfinite(normals).all(axis=-1)
     if not common.any():
@@ -57,6 +59,7 @@ def accuracy_figures(
         "mean_angular_error_deg": float(angles.mean()),
         "median_angular_error_deg": float(np.median(angles)),
         "p95_angular_error_deg": float(np.percentile(angles, 95)),
+        "mask_mean_angular_error_deg": float(angular_error_deg(normals, truth["normals"], common).mean()),
     }
     if "depth" in truth:
         error = depth_error(depth, truth["depth"], common)
