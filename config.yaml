@@ -125,6 +125,9 @@ simulator:
   #     - {at_s: 4}            # at rest, still: ready
   #   magnification_per_mm: 0.03  # image growth per mm toward the camera
   #   defocus_px_per_mm: 1.2      # blur sigma per mm off the focal plane
+  led_position_error_mm: 0.0  # as built: LEDs off their designed places, RMS per axis (0: as designed)
+  led_intensity_error: 0.0    # as built: LEDs' brightness off the design, RMS share; calibrate to find both
+  led_error_seed: 0           # one seed, one rig
 
 capture:
   settle_ms: 2.0

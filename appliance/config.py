@@ -220,6 +220,13 @@ class SceneConfig(Section):
     read_noise_electrons: float = Field(6.0, ge=0, description="Read noise per pixel in electrons.")
     motion: FingerMotionConfig | None = Field(
         None, description="A scripted finger that moves (enters, drifts, settles); null keeps it at rest.")
+    # 0 is the rig exactly as designed, which is what an uncalibrated pipeline assumes; the
+    # benches build it with errors and calibrate it, as a real rig must be.
+    led_position_error_mm: float = Field(
+        0.0, ge=0, le=5, description="As built: each LED lies off its designed place by this much, RMS per axis, mm.")
+    led_intensity_error: float = Field(
+        0.0, ge=0, le=0.3, description="As built: each LED's intensity differs from the design by this share, RMS.")
+    led_error_seed: int = Field(0, ge=0, description="Seed of the as-built LED errors: one seed, one rig.")
 
     @field_validator("ridge_period_range_mm")
     @classmethod

@@ -11,7 +11,8 @@ Run from the repository root::
 
 Every finger has its own identity (ridge pattern) and pose (roll, pitch, position and
 height, drawn from its id). Each is rendered at each size on the default rig (near LEDs,
-speculars, shadows, noise), reconstructed, and its 500 ppi print compared with the
+speculars, shadows, noise), built with errors and calibrated as a real one
+(``bench/calibrated_rig.py``), reconstructed, and its 500 ppi print compared with the
 finger's rolled truth print: MINDTCT minutiae, the Bozorth3 genuine score against the
 truth and the truth's score against itself, impostor scores against every other finger's
 truth print, NFIQ 2 of print and truth, usable area (half-overlapping 64 px blocks with
@@ -47,7 +48,8 @@ from appliance.pipeline.quality import print_quality
 from appliance.pipeline.reconstruct import reconstruct
 from appliance.pipeline.ridges import PPI_500_MM, edge_fade
 from appliance.pipeline.unroll import rolled_print
-from appliance.reconstruction.inputs import rig_lights
+from bench.calibrated_rig import add_argument as add_rig_argument
+from bench.calibrated_rig import pipeline_inputs, simulator_settings
 from bench.reconstruct import SIZES
 
 
@@ -63,14 +65,16 @@ def pose_of(finger_id: int) -> dict[str, float]:
     }
 
 
-def capture_print(finger_id: int, size: str, surface: str = "reconstructed") -> tuple[np.ndarray | None, dict, SimulatedWorld]:
-    """The finger's print from a rendered and reconstructed capture, or (``surface="truth"``)
-    from the simulator's own normals and depth, which leaves the unrolling's error alone."""
+def capture_print(finger_id: int, size: str, surface: str = "reconstructed",
+                  rig: str = "as-built") -> tuple[np.ndarray | None, dict, SimulatedWorld]:
+    """The finger's print from a rendered and reconstructed capture on ``rig``
+    (``calibrated_rig.RIGS``), or (``surface="truth"``) from the simulator's own normals
+    and depth, which leaves the unrolling's error alone."""
     width, height, pitch = SIZES[size]
     config = AppConfig(
         camera={"backend": "simulated", "width": width, "height": height, "bit_depth": 10},
         rig={"pixel_pitch_mm": pitch},
-        simulator={"finger_id": finger_id, "seed": finger_id, **pose_of(finger_id)},
+        simulator={"finger_id": finger_id, "seed": finger_id, **pose_of(finger_id), **simulator_settings(rig)},
     )
     world = SimulatedWorld.from_config(config)
     if surface == "truth":
@@ -78,8 +82,9 @@ def capture_print(finger_id: int, size: str, surface: str = "reconstructed") -> 
         rolled = rolled_print(truth["normals"], truth["depth"], truth["mask"], pixel_pitch_mm=pitch)
         return rolled.image, rolled.figures, world
     ambient, frames = world.render_sequence()
-    lights = rig_lights(config, list(range(1, len(world.leds) + 1)))
-    result = reconstruct(frames, lights, bit_depth=10, ambient=ambient, pixel_pitch_mm=pitch)
+    inputs = pipeline_inputs(config, rig, frames, ambient)
+    result = reconstruct(inputs.frames, inputs.lights, bit_depth=10, ambient=inputs.ambient, gains=inputs.gains,
+                         pixel_pitch_mm=inputs.pixel_pitch_mm)
     return result.fingerprint, result.figures["print"], world
 
 
@@ -96,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--nfiq2-detail", action="store_true",
                         help="NFIQ 2 under imperceptible changes and its native measures, print against truth")
     parser.add_argument("--figure", metavar="PNG", help="write finger 1's print (largest size) beside its truth print")
+    add_rig_argument(parser)
     args = parser.parse_args(argv)
     if not nbis_engine.AVAILABLE:
         print(nbis_engine.UNAVAILABLE_REASON, file=sys.stderr)
@@ -112,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         print_truth_impostors(truth_minutiae, per_pair=args.per_finger)
         return 0
     rows = score_prints(ids, sizes, truths, truth_minutiae, surface=args.surface, detail=args.nfiq2_detail,
-                        figure=args.figure)
+                        figure=args.figure, rig=args.rig)
     print_tables(rows, sizes, per_finger=args.per_finger, fingers=len(ids))
     if args.nfiq2_detail:
         print_nfiq2_detail(rows, sizes)
@@ -131,14 +137,14 @@ def truth_prints(ids: list[int]) -> tuple[dict, dict]:
 
 
 def score_prints(ids: list[int], sizes: list[str], truths: dict, truth_minutiae: dict, *, surface: str,
-                 detail: bool, figure: str | None = None) -> list[dict]:
+                 detail: bool, figure: str | None = None, rig: str = "as-built") -> list[dict]:
     """Every finger's print at every size, captured and scored (``score``): one row each.
     With ``figure``, the first finger's print at the last size is written there beside its
     truth print."""
     rows = []
     for size in sizes:
         for finger_id in ids:
-            image, figures, world = capture_print(finger_id, size, surface)
+            image, figures, world = capture_print(finger_id, size, surface, rig)
             rows.append(score(finger_id, size, image, figures, truths, truth_minutiae, detail=detail))
             if figure and finger_id == ids[0] and size == sizes[-1] and image is not None:
                 cv2.imwrite(figure, side_by_side(image, truths[finger_id]), [cv2.IMWRITE_PNG_COMPRESSION, 9])

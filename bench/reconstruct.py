@@ -21,6 +21,10 @@ that the figures hold on a busy machine too, and the whole reconstruction's CPU 
 (the process's, FFT threads included) as a multiple of the baseline's. The pipeline runs
 on ``--threads`` threads (default: one per core, as the appliance does); the baseline is
 one single-threaded solve (BLAS on one thread), as it always was.
+
+The rig is built with errors and calibrated before any finger is seen (``--rig as-built``,
+the default; ``bench/calibrated_rig.py``): the pipeline knows the LEDs only from the
+product's own calibration procedure, run on the simulated rig, as a real one would.
 """
 
 from __future__ import annotations
@@ -53,7 +57,8 @@ from appliance.pipeline.reconstruct import (
     reconstruct,
 )
 from appliance.pipeline.ridges import PPI_500_MM
-from appliance.reconstruction.inputs import rig_lights
+from bench.calibrated_rig import PipelineInputs, pipeline_inputs, simulator_settings
+from bench.calibrated_rig import add_argument as add_rig_argument
 
 # Megapixels -> (width, height, pixel pitch mm) of common sensors: the same finger at every
 # size, but the 1.3 MP sensor's 5:4 frame sees 1.3 mm more of its length than the 4:3 ones.
@@ -78,24 +83,28 @@ SCENES = {
 }
 
 
-def render(scene: dict, size: str) -> tuple[AppConfig, SimulatedWorld, np.ndarray, np.ndarray]:
+def render(scene: dict, size: str, rig: str) -> tuple[AppConfig, SimulatedWorld, PipelineInputs]:
+    """The scene's capture on ``rig`` (``calibrated_rig.RIGS``), as the pipeline takes it."""
     width, height, pitch = SIZES[size]
     config = AppConfig(
         camera={"backend": "simulated", "width": width, "height": height, "bit_depth": 10},
         rig={**scene["rig"], "pixel_pitch_mm": pitch},
-        simulator=scene["simulator"],
+        simulator={**scene["simulator"], **simulator_settings(rig)},
     )
     world = SimulatedWorld.from_config(config)
     ambient, frames = world.render_sequence()
-    return config, world, ambient, frames
+    return config, world, pipeline_inputs(config, rig, frames, ambient)
 
 
-def plain_baseline(result, frames, ambient, lights, pitch) -> tuple[np.ndarray, float, float]:
+def plain_baseline(result, inputs: PipelineInputs) -> tuple[np.ndarray, float, float]:
     """Normals of plain least squares at the robust solve's geometry, its wall and CPU seconds."""
-    mask = result.mask
-    raw = frames.astype(np.float32)
-    x, y = pixel_grid_mm(mask.shape, pitch)
-    samples = make_samples(np.clip(raw - ambient, 0, None), raw >= 1e9, ambient.astype(np.float32), mask, x, y)
+    mask, lights, ambient = result.mask, inputs.lights, inputs.ambient
+    raw = inputs.frames.astype(np.float32)
+    x, y = pixel_grid_mm(mask.shape, inputs.pixel_pitch_mm)
+    lit = np.clip(raw - ambient, 0, None)
+    if inputs.gains is not None:  # flat-fielded as the pipeline's samples are
+        lit /= inputs.gains
+    samples = make_samples(lit, raw >= 1e9, ambient.astype(np.float32), mask, x, y)
     with threadpool_limits(limits=1, user_api="blas"):  # as the pipeline runs
         started, cpu_started = time.perf_counter(), time.process_time()
         directions, irradiance = lights_at(samples, lights, result.depth[mask])
@@ -106,15 +115,15 @@ def plain_baseline(result, frames, ambient, lights, pitch) -> tuple[np.ndarray, 
     return normals, elapsed, cpu
 
 
-def run(scene_name: str, size: str, repeats: int, threads: int = 0) -> dict:
-    config, world, ambient, frames = render(SCENES[scene_name], size)
+def run(scene_name: str, size: str, repeats: int, threads: int = 0, rig: str = "as-built") -> dict:
+    config, world, inputs = render(SCENES[scene_name], size, rig)
     truth = world.ground_truth()
-    lights = rig_lights(config, list(range(1, len(world.leds) + 1)))
-    pitch = config.rig.pixel_pitch_mm
+    frames = inputs.frames
     settings = ReconstructionSettings(threads=threads)
 
     def once():
-        return reconstruct(frames, lights, bit_depth=10, ambient=ambient, pixel_pitch_mm=pitch, settings=settings)
+        return reconstruct(frames, inputs.lights, bit_depth=10, ambient=inputs.ambient, gains=inputs.gains,
+                           pixel_pitch_mm=inputs.pixel_pitch_mm, settings=settings)
 
     timings, totals, baseline_times, cpu_totals, baseline_cpus = [], [], [], [], []
     for _ in range(repeats):
@@ -123,7 +132,7 @@ def run(scene_name: str, size: str, repeats: int, threads: int = 0) -> dict:
         totals.append(time.perf_counter() - started)
         cpu_totals.append(time.process_time() - cpu_started)
         timings.append(result.timings_s)
-        baseline_normals, baseline_s, baseline_cpu = plain_baseline(result, frames, ambient, lights, pitch)
+        baseline_normals, baseline_s, baseline_cpu = plain_baseline(result, inputs)
         baseline_times.append(baseline_s)
         baseline_cpus.append(baseline_cpu)
     tracemalloc.start()
@@ -217,12 +226,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats per case (5 MP: at most 2)")
     parser.add_argument("--threads", type=int, default=0,
                         help="the pipeline's threads (pipeline.threads; default 0: one per core); the baseline uses one")
+    add_rig_argument(parser)
     args = parser.parse_args(argv)
     rows = []
     for size in args.sizes.split(","):
         for scene in args.scenes.split(","):
             repeats = min(args.repeats, 2) if size == "5" else args.repeats
-            rows.append(run(scene, size, repeats, args.threads))
+            rows.append(run(scene, size, repeats, args.threads, args.rig))
             print(f"done: {scene} at {size} MP", flush=True)
     print_tables(rows)
     return 0

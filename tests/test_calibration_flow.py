@@ -15,7 +15,10 @@ import pytest
 
 from appliance.calibration.record import CalibrationRecord, LedCalibration, read_record, write_record
 from appliance.cli import main
+from appliance.config import load_config
+from appliance.hardware.simulated import rig_leds
 from appliance.storage.calibration import CalibrationStore
+from tests.conftest import deep_merge
 from tests.inprocess_server import build_service, serving
 from tests.service_process import wait_for_job
 
@@ -69,6 +72,58 @@ def test_readme_calibration_steps_then_a_capture(tmp_path, write_config, capsys)
     assert not (tmp_path / "store" / "calibration").exists()
     assert main([*base, "calibrate", "reset"]) == 0
     assert "no calibration is installed" in capsys.readouterr().out
+
+
+# LEDs 1 mm off their places (RMS per axis) and 5 % off their brightness (RMS): a rig the
+# design does not describe, which the simulated world renders and only calibration finds.
+AS_BUILT = {"simulator": {"led_position_error_mm": 1.0, "led_intensity_error": 0.05, "led_error_seed": 4}}
+
+
+@pytest.mark.parametrize("light_model", ["near", "distant"])
+def test_the_readme_steps_measure_a_rig_built_off_its_design(tmp_path, write_config, capsys, light_model):
+    config_path = write_config(deep_merge(AS_BUILT, {"rig": {"light_model": light_model}}))
+    base = ["--config", str(config_path)]
+    for step in README_STEPS:
+        assert main([*base, "calibrate", *step]) == 0, capsys.readouterr().err
+    record = read_record(tmp_path / "store" / "calibration")
+    built = rig_leds(load_config(config_path)[0])
+    designed = rig_leds(load_config(write_config({"rig": {"light_model": light_model}}, name="designed.yaml"))[0])
+    built_intensities = np.array([led.intensity for led in built])
+    # Measured near: positions within 0.09 mm of the built ones (the design is 1.0-2.4 mm
+    # off), directions within 0.05 degrees (the design 0.9-3.4), intensities within 0.05 %
+    # (built 0.937-1.091 of their mean). A distant model's sphere step measures directions
+    # only, where parallel rays fix no point.
+    for number, (as_built, as_designed) in enumerate(zip(built, designed), start=1):
+        measured = record.led(number)
+        assert angle_deg(measured.direction, as_built.direction) < 0.1
+        assert angle_deg(as_designed.direction, as_built.direction) > 0.5
+        if light_model == "near":
+            assert np.linalg.norm(measured.position_mm - np.array(as_built.position_mm)) < 0.15
+        else:
+            assert measured.position_mm is None
+        assert measured.relative_intensity == pytest.approx(built_intensities[number - 1] / built_intensities.mean(),
+                                                            abs=0.003)
+    assert built_intensities.std() / built_intensities.mean() > 0.04
+
+
+def test_a_capture_on_a_rig_built_off_its_design_needs_the_calibration(tmp_path, write_config, capsys):
+    base = ["--config", str(write_config(AS_BUILT))]
+    assert main([*base, "capture", "--out", str(tmp_path / "plain")]) == 0
+    for step in README_STEPS:
+        assert main([*base, "calibrate", *step]) == 0, capsys.readouterr().err
+    assert main([*base, "capture", "--out", str(tmp_path / "calibrated")]) == 0
+    # The height held at the nominal one, as in the test above: the calibration alone is judged.
+    judge = ["--config", str(write_config(deep_merge(AS_BUILT, {"pipeline": {"depth_anchor": "nominal"}}),
+                                          name="judge.yaml"))]
+    calibrated = angular_errors_deg(judge, tmp_path / "calibrated", tmp_path / "res_cal", capsys)
+    uncalibrated = angular_errors_deg(judge, tmp_path / "plain", tmp_path / "res_plain", capsys)
+    # Measured: mean 1.60 degrees calibrated against 3.58 on the design (95th percentile
+    # 3.05 against 6.64); the rig as designed gives 1.61 (the test above).
+    assert calibrated[0] < 1.8 and calibrated[0] < uncalibrated[0] - 1.0, (calibrated, uncalibrated)
+
+
+def angle_deg(a, b) -> float:
+    return float(np.degrees(np.arccos(np.clip(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))))
 
 
 def test_distortion_the_board_supports_is_kept(tmp_path, write_config, capsys):

@@ -277,7 +277,10 @@ def run_sphere(args: argparse.Namespace, config_loader) -> int:
         )
         for name, frames, ambient, short, height in captures
     ]
-    positions = triangulate.led_positions(placements) if len(placements) >= 2 else {}
+    # A distant-light model needs only directions; its simulated LEDs, infinitely far, send
+    # parallel rays that fix no point.
+    triangulating = len(placements) >= 2 and config.rig.light_model == "near"
+    positions = triangulate.led_positions(placements) if triangulating else {}
     leds_found = {}
     for k, number in enumerate(led_numbers):
         if number in positions:

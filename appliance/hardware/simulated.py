@@ -23,12 +23,21 @@ from appliance.simulation.render import Led, ambient_radiance, expose, light_tra
 
 
 def rig_leds(config: AppConfig) -> list[Led]:
-    """The configured ring as simulator LEDs, LED 1 first."""
-    ring = config.rig.leds
+    """The simulated rig's LEDs as built, LED 1 first: the configured ring, each LED moved
+    and dimmed by the simulator's as-built errors (none by default), drawn from their seed.
+
+    These are what the simulated world renders and the simulated calibration measures; the
+    pipeline starts from the design (``reconstruction.inputs.rig_lights``) until calibrated.
+    """
+    ring, scene = config.rig.leds, config.simulator
     near = config.rig.light_model == "near"
+    errors = np.random.default_rng(scene.led_error_seed).standard_normal((ring.count, 4))
+    offsets_mm = scene.led_position_error_mm * errors[:, :3]
+    gains = np.clip(1.0 + scene.led_intensity_error * errors[:, 3], 0.1, None)
     return [
-        Led(position_mm=p, intensity=ring.intensity, anisotropy=ring.anisotropy, near=near)
-        for p in ring.positions_mm()
+        Led(position_mm=tuple(np.add(p, offset).tolist()), intensity=ring.intensity * float(gain),
+            anisotropy=ring.anisotropy, near=near)
+        for p, offset, gain in zip(ring.positions_mm(), offsets_mm, gains)
     ]
 
 

@@ -147,11 +147,7 @@ def capture_data(
     """The capture as the pipeline sees it: the design's LED geometry and pitch, or the
     calibrated ones where a calibration is given."""
     truth = captured.ground_truth
-    lights = rig_lights(config, captured.leds)
-    pitch = config.rig.pixel_pitch_mm
-    if calibration is not None:
-        lights = apply_calibration(lights, captured.leds, calibration)
-        pitch = calibrated_pitch_mm(pitch, calibration)
+    lights, pitch = calibrated_rig(config, captured.leds, calibration)
     return CaptureData(
         frames=captured.frames,
         lights=lights,
@@ -168,6 +164,17 @@ def capture_data(
             "acceptance": captured.acceptance,
         },
     )
+
+
+def calibrated_rig(config: AppConfig, led_numbers: list[int],
+                   calibration: CalibrationRecord | None) -> tuple[LightSet, float | None]:
+    """The lights of the given LEDs and the pixel pitch (mm) the pipeline takes: the
+    design's, or the calibrated ones where a calibration is given."""
+    lights = rig_lights(config, led_numbers)
+    if calibration is None:
+        return lights, config.rig.pixel_pitch_mm
+    return (apply_calibration(lights, led_numbers, calibration),
+            calibrated_pitch_mm(config.rig.pixel_pitch_mm, calibration))
 
 
 def reconstruction_settings(pipeline: PipelineConfig) -> ReconstructionSettings:
@@ -191,9 +198,15 @@ def calibrated_inputs(data: CaptureData) -> tuple[np.ndarray, np.ndarray | None,
     live on the sensor's grid; the pipeline divides by the gains after judging saturation
     on the raw values. Without one, the frames as stored and no gains.
     """
-    if data.calibration is None:
-        return data.frames, data.ambient, None
-    gains = calibrated_gains(data.calibration, data.led_numbers, data.frames.shape[1:])
-    frames = undistort_frames(data.frames, data.calibration)
-    ambient = None if data.ambient is None else undistort_frames(data.ambient[None], data.calibration)[0]
+    return calibrated_frames(data.frames, data.ambient, data.led_numbers, data.calibration)
+
+
+def calibrated_frames(frames: np.ndarray, ambient: np.ndarray | None, led_numbers: list[int],
+                      calibration: CalibrationRecord | None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """``calibrated_inputs`` of frames ``(K, H, W)`` of the given LEDs and their ambient ``(H, W)``."""
+    if calibration is None:
+        return frames, ambient, None
+    gains = calibrated_gains(calibration, led_numbers, frames.shape[1:])
+    frames = undistort_frames(frames, calibration)
+    ambient = None if ambient is None else undistort_frames(ambient[None], calibration)[0]
     return frames, ambient, gains
