@@ -2,9 +2,12 @@
 during a capture, SIGHUP reload, and kill -9 in the middle of a store write."""
 
 import asyncio
+import contextlib
 import os
+import shutil
 import signal
 import socket
+import stat
 import tempfile
 import threading
 import time
@@ -205,3 +208,58 @@ async def _healthy_app(scope, receive, send):
         return
     await send({"type": "http.response.start", "status": 200, "headers": [(b"content-type", b"application/json")]})
     await send({"type": "http.response.body", "body": b'{"status": "ok", "hardware_thread": "alive"}'})
+
+
+def test_a_second_daemon_on_the_same_store_is_refused_and_the_first_keeps_its_job(write_config):
+    # It used to report the first one's running job as interrupted, delete its half-written
+    # capture and make it fail to store ("... exists already"): the capture was lost.
+    config = write_config()
+    with running_daemon(config) as first, httpx.Client(base_url=first.base, timeout=30) as client:
+        job = client.post("/v1/captures", json={}).headers["location"]
+        second = Daemon(config)
+        assert second.wait(30) == 2
+        assert "is in use by another appliance daemon" in second.output
+        assert wait_for_job(client, job)["state"] == "succeeded"
+
+
+def test_a_served_unix_socket_is_not_taken_over_and_a_stale_one_is(write_config, tmp_path):
+    folder = tempfile.mkdtemp(prefix="uds-")  # unix socket paths are limited to 108 bytes
+    path = os.path.join(folder, "api.sock")
+    first = Daemon(write_config({"api": {"unix_socket": path}}))
+    try:
+        transport = httpx.HTTPTransport(uds=path, retries=50)
+        with httpx.Client(transport=transport, base_url="http://appliance", timeout=30) as client:
+            deadline = time.monotonic() + 30
+            while first.process.poll() is None and time.monotonic() < deadline:
+                with contextlib.suppress(httpx.TransportError):
+                    if client.get("/healthz").status_code == 200:
+                        break
+                time.sleep(0.1)
+            # Another daemon, on a store of its own, must not unlink the socket the first serves.
+            other_store = {"store": {"path": str(tmp_path / "other-store")}, "api": {"unix_socket": path}}
+            second = Daemon(write_config(other_store, name="other.yaml"))
+            assert second.wait(30) == 2 and "is served by another process" in second.output
+            assert client.get("/healthz").status_code == 200
+        first.stop()
+        # The first is gone; its socket file, left behind as SIGKILL leaves it, is taken over.
+        if not os.path.exists(path):
+            stale = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            stale.bind(path)
+            stale.close()
+        assert stat.S_ISSOCK(os.stat(path).st_mode)
+        third = Daemon(write_config(other_store, name="other.yaml"))
+        try:
+            with httpx.Client(transport=httpx.HTTPTransport(uds=path), base_url="http://appliance", timeout=5) as client:
+                deadline = time.monotonic() + 30
+                while True:
+                    try:
+                        assert client.get("/healthz").status_code == 200
+                        break
+                    except httpx.TransportError:
+                        assert time.monotonic() < deadline and third.process.poll() is None, third.output
+                        time.sleep(0.1)
+        finally:
+            third.stop()
+    finally:
+        first.stop()
+        shutil.rmtree(folder, ignore_errors=True)

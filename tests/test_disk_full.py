@@ -1,7 +1,14 @@
 """A store on a filesystem that fills up: the capture that does not fit fails with
 ``storage_full`` (numpy's and OpenCV's write errors carry no errno) and nothing stored is lost."""
 
+import errno
+import os
+
+import pytest
+
 from appliance.config import AppConfig
+from appliance.errors import ConfigError
+from appliance.storage import atomic
 from appliance.service.jobs import CaptureRequest, Job
 from appliance.storage.store import new_capture_id
 from tests.conftest import SMALL_RIG, deep_merge, private_state
@@ -25,3 +32,19 @@ def test_a_capture_that_does_not_fit_is_storage_full(tmp_path, tmpfs, caplog):
     assert not [p.name for p in tiny_filesystem.iterdir() if p.name.startswith(".incomplete-")]
     assert service.store.record(jobs[1].id)["error"]["type"] == "storage_full"  # its small record fits
     assert not [r for r in caplog.records if r.exc_info]  # an expected failure, not a traceback
+
+
+@pytest.mark.parametrize("code, refused", [(errno.ENOSPC, False), (errno.EDQUOT, False), (errno.EACCES, True),
+                                           (errno.EROFS, True)])
+def test_a_full_store_is_no_configuration_error(tmp_path, monkeypatch, code, refused):
+    # On a full ext4 store the start-up probe's mkdir fails with ENOSPC: the daemon exited 2
+    # (a configuration error), which the unit's RestartPreventExitStatus=2 leaves down for good.
+    def failing_mkdtemp(**_):
+        raise OSError(code, os.strerror(code))
+
+    monkeypatch.setattr(atomic.tempfile, "mkdtemp", failing_mkdtemp)
+    if refused:
+        with pytest.raises(ConfigError, match=f"store.path cannot write in .*{os.strerror(code)}"):
+            atomic.check_writable_folder(tmp_path, what="store.path", error=ConfigError)
+    else:
+        atomic.check_writable_folder(tmp_path, what="store.path", error=ConfigError)

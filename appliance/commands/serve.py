@@ -28,6 +28,7 @@ from appliance.storage.atomic import check_writable_folder
 from appliance.storage.calibration import CalibrationStore
 from appliance.storage.encryption import FileCipher, read_key
 from appliance.storage.store import CaptureStore
+from appliance.storage.store_lock import exclusive_store
 
 log = logging.getLogger("appliance.serve")
 # Kernel send buffer of each TCP connection (Linux doubles it): 512 KiB in flight is
@@ -58,6 +59,17 @@ def uvicorn_config(app, config: AppConfig, host: str, port: int) -> uvicorn.Conf
     )
 
 
+def _answers(path: Path) -> bool:
+    """Whether a process listens on the unix socket at ``path`` (a stale one refuses)."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+        probe.settimeout(1.0)
+        try:
+            probe.connect(str(path))
+        except OSError:
+            return False
+    return True
+
+
 def listening_socket(config: AppConfig, host: str, port: int) -> socket.socket:
     """The server's socket, bound before anything starts: a port in use or a socket path
     that cannot be written is a configuration error (exit 2), not uvicorn's exit 3
@@ -66,6 +78,10 @@ def listening_socket(config: AppConfig, host: str, port: int) -> socket.socket:
         path = Path(config.api.unix_socket)
         check_writable_folder(path.parent, what="api.unix_socket", error=ConfigError)
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        if path.is_socket() and _answers(path):
+            sock.close()
+            raise ConfigError(f"api.unix_socket {path} is served by another process: stop it, "
+                              "or give this daemon a socket of its own")
         try:
             if path.is_socket():
                 path.unlink()  # left by an earlier run, as asyncio's unix server would remove it
@@ -135,7 +151,8 @@ def run(args: argparse.Namespace, config_loader) -> int:
             )
         log.warning("no API keys in %s: serving WITHOUT authentication, on loopback only", config.api.keys_file)
     check_writable_folder(config.store.path, what="store.path", error=ConfigError)
-    with listening_socket(config, host, port) as sock:
+    # The store first: a second daemon must not touch this one's socket either.
+    with exclusive_store(config.store.path), listening_socket(config, host, port) as sock:
         serve(config, config_loader, sock, keyring, host, port, local)
     log.info("stopped")
     return 0

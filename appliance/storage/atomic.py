@@ -90,7 +90,7 @@ def check_writable_folder(folder: Path, *, what: str, error: type[BadInput] = Ba
 
     Probes by making (and removing) a folder in ``folder`` or in its nearest existing
     ancestor: permissions, read-only mounts and pseudo filesystems (``/proc``, ``/sys``)
-    all answer truthfully only to a real attempt.
+    all answer truthfully only to a real attempt. A full disk (ENOSPC, EDQUOT) passes.
     """
     existing = Path(folder).absolute()
     while not existing.exists() and not existing.is_symlink():
@@ -100,6 +100,10 @@ def check_writable_folder(folder: Path, *, what: str, error: type[BadInput] = Ba
     try:
         os.rmdir(tempfile.mkdtemp(prefix=TEMP_PREFIX, dir=existing))
     except OSError as exc:
+        # A full disk is writable once space is freed: the daemon must start and answer
+        # 507 (storage_full), not exit as if misconfigured and stay down under systemd.
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            return
         raise error(f"{what} cannot write in {existing} ({exc.strerror})") from None
 
 
