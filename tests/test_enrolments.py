@@ -7,6 +7,7 @@ import pytest
 pytest.importorskip("nbis")  # the retry is decided by NIST's NFIQ 2, which ships for x86-64 only
 
 from appliance.config import AppConfig
+from appliance.errors import PipelineCrashed
 from appliance.hardware.simulated import SimulatedWorld
 from tests.conftest import SMALL_RIG, deep_merge, private_state
 from tests.inprocess_server import build_service, serving
@@ -136,3 +137,34 @@ def test_retention_removes_old_enrolments_with_the_captures(rig):
     for hook in rig.service.retention_hooks:
         hook()
     assert rig.get(url).status_code == 404
+
+
+def test_an_attempt_the_appliance_lost_is_given_back(rig):
+    # A capture lost to the appliance (here its pipeline crashing; a restart, a full store
+    # or a rig fault likewise) used up the subject's attempt: with one attempt the finger
+    # was 'exhausted' and the transaction a 409 about a print "no longer stored".
+    response = rig.post("/v1/enrolments", json={"subject": SUBJECT, "fingers": ["right_index"], "attempts": 1})
+    url = response.headers["location"]
+    real_run = rig.service.pipeline.run
+
+    def crash(*arguments, **options):
+        raise PipelineCrashed("the pipeline process died with exit code -9")
+
+    rig.service.pipeline.run = crash
+    lost = attempt(rig, url)
+    assert (lost["state"], lost["error"]["type"]) == ("failed", "pipeline_crashed")
+    enrolment = rig.get(url).json()
+    (finger,) = enrolment["fingers"]
+    assert (enrolment["state"], finger["status"], finger["attempts_used"], finger["attempts_left"]) == (
+        "open", "pending", 0, 1)
+    assert finger["best"] is None
+    assert enrolment["next"]["attempt"] == 1 and enrolment["next"]["repeat"] is True
+    assert [reason["code"] for reason in enrolment["next"]["reasons"]] == ["pipeline_crashed"]
+
+    rig.service.pipeline.run = real_run
+    taken = attempt(rig, url)
+    assert taken["state"] == "succeeded", taken
+    enrolment = rig.get(url).json()
+    assert enrolment["state"] == "complete" and enrolment["fingers"][0]["attempts_used"] == 1
+    assert enrolment["fingers"][0]["best"]["capture"] == taken["id"]
+    assert rig.get(url + "/transaction.an2").status_code == 200

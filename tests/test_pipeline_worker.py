@@ -4,6 +4,7 @@ type; while it computes, the caller's thread is free (the preview resumes then).
 from __future__ import annotations
 
 import os
+import signal
 import threading
 import time
 
@@ -48,6 +49,29 @@ def test_a_crashed_worker_fails_the_job_with_pipeline_crashed(small_config):
     assert job.state == "failed"
     assert job.error["type"] == "pipeline_crashed", job.error
     assert f"exit code {EXIT_CODE}" in job.error["detail"]
+
+
+def test_a_worker_that_dies_while_taking_the_frames_fails_the_job_with_pipeline_crashed(small_config):
+    # Killed (by the OOM killer, say) while the frames were still being written to it, it
+    # used to give internal_error, "[Errno 32] Broken pipe", and a traceback in the log.
+    service = build_service(small_config)
+    real_start = service.pipeline.start
+
+    def start_then_die_while_reading() -> None:
+        real_start()
+        pid = service.pipeline._process.pid
+        os.kill(pid, signal.SIGSTOP)  # it stops reading: the frames (1 MB) fill the pipe
+        threading.Timer(0.3, os.kill, (pid, signal.SIGKILL)).start()
+
+    service.pipeline.start = start_then_die_while_reading
+    assert service._open_hardware()
+    try:
+        job = Job(id=new_capture_id(), request=CaptureRequest())
+        service._execute(job)
+    finally:
+        service._close_hardware()
+        service.pipeline.stop()
+    assert (job.state, job.error["type"]) == ("failed", "pipeline_crashed"), job.error
 
 
 def test_the_callers_thread_runs_meanwhile_while_the_worker_computes(small_config):

@@ -17,7 +17,7 @@ import logging
 import threading
 from typing import Any
 
-from appliance.errors import ApplianceError, NotFound, RigBusy
+from appliance.errors import ApplianceError, NotFound, RigBusy, is_hardware_problem
 from appliance.interchange.fingers import finger_name
 from appliance.service.capture_service import CaptureService
 from appliance.service.jobs import FINAL_STATES, CaptureRequest, utc_now
@@ -39,6 +39,21 @@ def _outcome(job: dict[str, Any]) -> dict[str, Any]:
         return {"state": job["state"], "verdict": "retry", "nfiq2": None, "reasons": [reason]}
     return {"state": "succeeded", "verdict": quality.get("verdict", "retry"), "nfiq2": quality.get("nfiq2"),
             "usable_area_mm2": quality.get("usable_area_mm2"), "reasons": quality.get("reasons", [])}
+
+
+# Failures that say nothing of the finger's presentation: the appliance lost the attempt
+# (a restart, a crashed or failing pipeline, a full or missing store, a late queue) or its
+# rig failed (any hardware problem, an LED that did not light or lit out of step).
+APPLIANCE_FAILURES = frozenset({
+    "interrupted_by_restart", "pipeline_crashed", "internal_error", "storage_full", "storage_unavailable",
+    "queue_timeout", "calibration_unusable", "hardware_thread_dead", "frame_not_lit", "frame_from_wrong_led",
+})
+
+
+def _failed_by_the_appliance(attempt: dict[str, Any]) -> bool:
+    codes = [reason["code"] for reason in attempt.get("reasons") or []]
+    return attempt["state"] == "failed" and any(code in APPLIANCE_FAILURES or is_hardware_problem(code)
+                                                for code in codes)
 
 
 def _rank(attempt: dict[str, Any]) -> tuple:
@@ -130,7 +145,9 @@ class EnrolmentService:
     # -- progress -----------------------------------------------------------
     @staticmethod
     def _counted(attempts: list[dict[str, Any]]) -> list[dict[str, Any]]:
-        return [a for a in attempts if a["state"] != "cancelled"]
+        """The attempts that use up one of the subject's: not cancelled, nor failed by the
+        appliance (``APPLIANCE_FAILURES``, the rig's faults) rather than by the finger."""
+        return [a for a in attempts if a["state"] != "cancelled" and not _failed_by_the_appliance(a)]
 
     def view(self, record: dict[str, Any]) -> dict[str, Any]:
         """The enrolment as the kiosk sees it: per-finger progress and what to do next."""
@@ -140,7 +157,8 @@ class EnrolmentService:
             counted = self._counted(attempts)
             pending = [a for a in attempts if a["state"] not in FINAL_STATES and a["state"] != "lost"]
             finished = [a for a in counted if a not in pending]
-            best = max(finished, key=_rank) if finished else None
+            printed = [a for a in finished if a["state"] in ("succeeded", "lost")]  # made a print, kept or not
+            best = max(printed, key=_rank) if printed else None
             if best is not None and best["verdict"] == "accept":
                 status = "accepted"
             elif len(counted) >= record["attempts"] and not pending:
@@ -150,7 +168,9 @@ class EnrolmentService:
             if pending:
                 in_progress = in_progress or pending[0]["capture"]
             if status == "pending" and next_step is None and not pending:
-                last = finished[-1] if finished else None
+                # The last that ended, counted or not: why it must be taken again.
+                ended = [a for a in attempts if a["state"] in FINAL_STATES and a["state"] != "cancelled"]
+                last = ended[-1] if ended else None
                 next_step = {
                     "finger": finger, "name": finger_name(finger), "attempt": len(counted) + 1,
                     "repeat": last is not None,

@@ -68,7 +68,10 @@ class PipelineWorker:
         """
         self.start()
         assert self._connection is not None
-        self._connection.send((data, settings))
+        try:
+            self._connection.send((data, settings))
+        except (BrokenPipeError, ConnectionResetError, EOFError):  # it died before taking them all
+            self._crashed()
         wait_s = POLL_S
         while not self._connection.poll(wait_s):
             if cancel.is_set():
