@@ -82,7 +82,7 @@ def test_watchdog_pings_only_while_the_hardware_thread_lives(notify_socket, aliv
     sock, path = notify_socket
     notifier = Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"})
     server = ApplianceServer(uvicorn.Config(app=None), service=_Service(alive), keyring=None,
-                             notifier=notifier, load_config=None)
+                             notifier=notifier, load_config=None, streams_end=asyncio.Event())
     server.started = True
     asyncio.run(server.on_tick(1))
     received = messages_until(sock, lambda got: got, 2)
@@ -263,3 +263,33 @@ def test_a_served_unix_socket_is_not_taken_over_and_a_stale_one_is(write_config,
     finally:
         first.stop()
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_sigterm_with_live_streams_open_ends_them_and_exits_at_once(write_config):
+    # The operator page always holds the preview and the event stream: uvicorn waited out
+    # its graceful timeout for them (stop_timeout_s / 2, 5 s), then logged their
+    # cancellation as ERROR tracebacks.
+    config_path = write_config({"daemon": {"stop_timeout_s": 10}})
+    with running_daemon(config_path) as daemon:
+        ended: dict[str, bool] = {}
+
+        def read_to_the_end(path: str) -> None:
+            with httpx.Client(base_url=daemon.base, timeout=30) as client, client.stream("GET", path) as stream:
+                for _ in stream.iter_bytes():
+                    pass
+                ended[path] = True  # the body ended cleanly, not with a broken connection
+
+        readers = [threading.Thread(target=read_to_the_end, args=(path,), daemon=True)
+                   for path in ("/v1/events", "/v1/preview.mjpeg")]
+        for reader in readers:
+            reader.start()
+        time.sleep(2.0)  # both streaming
+        started = time.monotonic()
+        daemon.signal(signal.SIGTERM)
+        assert daemon.wait(15) == 0
+        stopped_s = time.monotonic() - started
+        for reader in readers:
+            reader.join(5)
+    assert stopped_s < 2.5, stopped_s
+    assert ended == {"/v1/events": True, "/v1/preview.mjpeg": True}
+    assert "ERROR" not in daemon.output and "Traceback" not in daemon.output, daemon.output[-2000:]

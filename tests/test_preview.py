@@ -238,7 +238,8 @@ def test_a_stream_whose_client_stops_taking_chunks_is_dropped():
             await asyncio.Event().wait()
 
         started = time.monotonic()
-        await LiveStream(endless(), media_type="multipart/x-mixed-replace; boundary=frame", send_timeout_s=0.3)(
+        await LiveStream(endless(), media_type="multipart/x-mixed-replace; boundary=frame", send_timeout_s=0.3,
+                         ends_with=asyncio.Event())(
             {"type": "http", "path": "/v1/preview.mjpeg"}, receive, send)
         return time.monotonic() - started
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import re
 
 from fastapi import Depends, FastAPI
@@ -67,6 +68,7 @@ def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI
     install_problem_handlers(app)
     app.state.enrolments = EnrolmentService(service)
     app.state.mjpeg_clients = 0
+    app.state.streams_end = asyncio.Event()  # set at shutdown: every live stream ends
     for module in (service_routes, captures, interchange_routes, downloads, enrolments, calibration_routes, docs_routes,
                    events_routes, preview_routes, session_routes, page_routes):
         include_router(app, module.router)

@@ -82,4 +82,4 @@ async def events(
     subscription = service.events.subscribe(after_id=int(last_event_id) if last_event_id else None)
     rig = f"event: rig\ndata: {json.dumps({'rig': service.rig_state, 'fault': service.fault})}\n\n".encode()
     return LiveStream(event_stream(subscription, rig), media_type="text/event-stream", send_timeout_s=SEND_TIMEOUT_S,
-                      headers={"X-Accel-Buffering": "no"})
+                      ends_with=request.app.state.streams_end, headers={"X-Accel-Buffering": "no"})

@@ -94,7 +94,8 @@ async def preview_mjpeg(request: Request) -> Response:
         state.mjpeg_clients -= 1
 
     return LiveStream(mjpeg_parts(service, first), media_type=f"multipart/x-mixed-replace; boundary={BOUNDARY}",
-                      send_timeout_s=service.config.preview.send_timeout_s, on_close=release)
+                      send_timeout_s=service.config.preview.send_timeout_s, ends_with=request.app.state.streams_end,
+                      on_close=release)
 
 
 @router.get("/v1/placement", response_model=Placement, responses=problems(401, 403, 500, 503),

@@ -4,14 +4,15 @@
   device is a reported fault; the hardware thread keeps retrying).
 - ``WATCHDOG=1`` every half ``WATCHDOG_USEC``, only while the hardware thread is alive;
   it is sent from uvicorn's tick on the event loop, so a stalled loop stops it too.
-- SIGTERM/SIGINT: cancel the running capture at once, then shut the server down; the
-  caller joins the hardware thread. Unlike stock uvicorn the signal is not re-raised
+- SIGTERM/SIGINT: cancel the running capture at once, end the live streams, then shut the
+  server down; the caller joins the hardware thread. Unlike stock uvicorn the signal is not re-raised
   afterwards, so the daemon can switch the LEDs off and exit 0.
 - SIGHUP: reload what is safe to reload (see ``CaptureService.reload``) and the keys.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import logging
 import signal
@@ -39,8 +40,10 @@ class ApplianceServer(uvicorn.Server):
         keyring: KeyRing,
         notifier: Notifier,
         load_config: Callable[[], AppConfig],
+        streams_end: asyncio.Event,
     ) -> None:
         super().__init__(config)
+        self.streams_end = streams_end
         self.service = service
         self.keyring = keyring
         self.notifier = notifier
@@ -65,6 +68,11 @@ class ApplianceServer(uvicorn.Server):
             self.notifier.stopping()
             self.service.request_stop()
         super().handle_exit(sig, frame)
+
+    async def shutdown(self, sockets=None) -> None:
+        # Before uvicorn waits for the open responses: the endless ones end now, cleanly.
+        self.streams_end.set()
+        await super().shutdown(sockets)
 
     def _on_hup(self, sig: int, frame: FrameType | None) -> None:
         self._reload_requested = True  # handled on the next tick, outside the signal handler

@@ -3,11 +3,15 @@
 Each chunk must reach the client within ``send_timeout_s``: a client that reads too slowly
 (its socket buffer full) or has gone is dropped, so a stream costs the daemon one idle
 task per client and never a growing buffer. A disconnect is noticed at once, not at the
-next chunk, by listening for it beside the stream.
+next chunk, by listening for it beside the stream. When the daemon shuts down
+(``ends_with`` set, by ``ApplianceServer.shutdown``) every stream ends cleanly at once:
+uvicorn's graceful shutdown waits for open responses, and the operator page always holds
+one (stops took 5 s, then logged the streams' cancellation as errors).
 """
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from collections.abc import AsyncIterator, Callable, Mapping
 
@@ -27,11 +31,13 @@ class LiveStream(Response):
         *,
         media_type: str,
         send_timeout_s: float,
+        ends_with: asyncio.Event,
         headers: Mapping[str, str] | None = None,
         on_close: Callable[[], None] | None = None,
     ) -> None:
         self.chunks = chunks
         self.send_timeout_s = send_timeout_s
+        self.ends_with = ends_with
         self.on_close = on_close  # called once the response ends, however it ends
         self.status_code = 200
         self.media_type = media_type
@@ -56,9 +62,11 @@ class LiveStream(Response):
 
             group.start_soon(until_disconnect)
             try:
-                async for chunk in self.chunks:
-                    with anyio.fail_after(self.send_timeout_s):
-                        await send({"type": "http.response.body", "body": chunk, "more_body": True})
+                with anyio.CancelScope() as feeding:
+                    group.start_soon(self._until_ended, feeding)
+                    async for chunk in self.chunks:
+                        with anyio.fail_after(self.send_timeout_s):
+                            await send({"type": "http.response.body", "body": chunk, "more_body": True})
                 with anyio.fail_after(self.send_timeout_s):
                     await send({"type": "http.response.body", "body": b"", "more_body": False})
             except TimeoutError:
@@ -72,3 +80,7 @@ class LiveStream(Response):
                 if aclose is not None:
                     with anyio.CancelScope(shield=True):
                         await aclose()
+
+    async def _until_ended(self, feeding: anyio.CancelScope) -> None:
+        await self.ends_with.wait()
+        feeding.cancel()

@@ -124,7 +124,7 @@ def serve(config: AppConfig, config_loader, sock: socket.socket, keyring: KeyRin
     app = create_app(service, Authenticator(keyring, require_keys=not local, session_hours=config.api.session_hours))
     server = ApplianceServer(
         uvicorn_config(app, config, host, port), service=service, keyring=keyring, notifier=Notifier(),
-        load_config=config_loader,
+        load_config=config_loader, streams_end=app.state.streams_end,
     )
     service.start()
     where = config.api.unix_socket or f"http://{host}:{port}"
