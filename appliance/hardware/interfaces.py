@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from appliance.errors import ExposureUnsupported
+from appliance.errors import ApplianceError, ExposureUnsupported
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,6 +77,11 @@ class LedController(abc.ABC):
     def status(self) -> dict[str, Any]:
         """Link state and error counters."""
         return {"link": "up"}
+
+    def link_problem(self) -> ApplianceError | None:
+        """What keeps the controller from working that it knows without any I/O (a link it
+        lost and is reconnecting), else None: asked while the rig is idle."""
+        return None
 
     def __enter__(self) -> "LedController":
         self.open()

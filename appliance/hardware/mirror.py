@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from appliance.errors import HardwareError
+from appliance.errors import ApplianceError, HardwareError
 from appliance.hardware.interfaces import LedController
 
 LedChange = Callable[[int | None, float], None]
@@ -64,6 +64,9 @@ class MirroringLedController(LedController):
 
     def status(self) -> dict[str, Any]:
         return self.inner.status()
+
+    def link_problem(self) -> ApplianceError | None:
+        return self.inner.link_problem()
 
     def _mirror_off_on_error(self, method, *args):
         try:

@@ -336,6 +336,14 @@ class CaptureService:
             retry_s = 1.0
             self._retention_due()
             self._refresh_calibration_state()
+            # A controller whose link went down while the rig idles is a fault now, in
+            # /healthz and status, not when the next capture fails on it.
+            lost = self.leds.link_problem()
+            if lost is not None:
+                log.error("rig fault: %s; retrying", lost.detail)
+                self._retrying_after = lost.problem_type
+                self._hardware_failed(lost)
+                continue
             try:
                 job = self._queue.get(timeout=self.preview.wait_s() if self.preview.wanted else IDLE_POLL_S)
             except queue.Empty:

@@ -14,7 +14,7 @@ from firmware_protocol.messages import Request
 
 from appliance.errors import ControllerUnavailable, HardwareError
 from appliance.hardware.interfaces import LedController
-from appliance.hardware.protocol_leds.link import ControllerLink, LinkSettings
+from appliance.hardware.protocol_leds.link import ControllerLink, LinkSettings, LinkState
 from appliance.hardware.protocol_leds.transport import Transport
 
 log = logging.getLogger(__name__)
@@ -92,6 +92,12 @@ class ProtocolLedController(LedController):
                 "boot_id": f"{info.boot_id:#010x}",
             })
         return described
+
+    def link_problem(self) -> ControllerUnavailable | None:
+        if self.link.state not in (LinkState.DOWN, LinkState.RECONNECTING):
+            return None
+        return ControllerUnavailable(f"the LED controller on {self.link.transport.description} stopped answering "
+                                     f"({self.link.last_error or 'link lost'})")
 
     def status(self) -> dict[str, Any]:
         status = self.link.snapshot()
