@@ -70,6 +70,9 @@ def test_the_page_loads_from_this_host_alone_and_asks_for_a_key(kiosk):
     kiosk.wait_for_selector("#login[open]")
     assert kiosk.is_visible("#key")
     assert kiosk.console_errors == [] and kiosk.foreign == []
+    # Before any result the tiles are empty, not broken images showing their alt text.
+    assert kiosk.evaluate("[...document.querySelectorAll('figure img:not([src])')]"
+                          ".every((img) => getComputedStyle(img).color === 'rgba(0, 0, 0, 0)')")
 
 
 def test_a_wrong_key_is_refused(kiosk):
@@ -134,6 +137,20 @@ def test_screenshots_at_kiosk_sizes_are_not_blank(kiosk, size):
     for selector in ("#capture", "#guidance", "#progress"):
         box = kiosk.locator(selector).bounding_box()
         assert box and box["y"] + box["height"] <= size[1] and box["x"] + box["width"] <= size[0], selector
+
+
+def test_the_api_docs_render_every_route_from_this_host(kiosk):
+    # Swagger UI 4 (swagger-ui-bundle) could not read FastAPI's OpenAPI 3.1: "Unable to
+    # render this definition", while curl saw a 200.
+    kiosk.goto(kiosk.base + "/docs")
+    kiosk.wait_for_selector(".opblock", timeout=20_000)
+    paths = len(kiosk.evaluate("fetch('/openapi.json').then((r) => r.json()).then((d) => Object.keys(d.paths))"))
+    assert kiosk.locator(".opblock-tag-section").count() > 0
+    assert "Unable to render" not in kiosk.inner_text("body")
+    assert kiosk.locator(".opblock").count() >= paths > 20
+    assert kiosk.console_errors == [] and kiosk.foreign == []
+    kiosk.goto(kiosk.base + "/")
+    kiosk.wait_for_selector("#login", state="hidden")
 
 
 def test_logout_returns_to_the_login_and_nothing_went_wrong(kiosk):

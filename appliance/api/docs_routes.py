@@ -2,8 +2,9 @@
 ``/healthz`` (FastAPI's own would be open to anyone on the network). A browser gets in with
 the page's login cookie.
 
-Swagger UI is served from the ``swagger-ui-bundle`` package (Apache-2.0, its licence in its
-dist-info), never from a CDN: a kiosk is often offline.
+Swagger UI is served from the files the ``fastapi-offline`` package ships (Swagger UI 5,
+which reads the OpenAPI 3.1 FastAPI writes; MIT, its licence in its dist-info), never from
+a CDN: a kiosk is often offline.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-import swagger_ui_bundle
+import fastapi_offline
 from fastapi import APIRouter, Path as PathParam, Request
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
 
@@ -19,15 +20,15 @@ from appliance.api.auth import requires
 from appliance.api.page_routes import PAGE_HEADERS
 
 router = APIRouter(include_in_schema=False, dependencies=[requires("reader")])
-SWAGGER_UI = Path(swagger_ui_bundle.swagger_ui_path)
-SwaggerAsset = Literal["swagger-ui.css", "swagger-ui-bundle.js", "favicon-32x32.png"]
+SWAGGER_UI = Path(fastapi_offline.__file__).parent / "static"
+SwaggerAsset = Literal["swagger-ui.css", "swagger-ui-bundle.js", "favicon.png"]
 # Swagger UI styles its elements inline; everything still comes from this origin.
 DOCS_HEADERS = {**PAGE_HEADERS, "Content-Security-Policy": PAGE_HEADERS["Content-Security-Policy"].replace(
     "style-src 'self'", "style-src 'self' 'unsafe-inline'")}
 
 DOCS_PAGE = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>{title}: API</title>
-<link rel="icon" href="/docs/assets/favicon-32x32.png">
+<link rel="icon" href="/docs/assets/favicon.png">
 <link rel="stylesheet" href="/docs/assets/swagger-ui.css"></head>
 <body><div id="swagger-ui"></div>
 <script src="/docs/assets/swagger-ui-bundle.js"></script>
