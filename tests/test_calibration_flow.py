@@ -204,9 +204,9 @@ def _nested(levels: int) -> list:
     return value
 
 
-def _npz_base64() -> str:
+def _gain_base64(kind: str) -> str:
     buffer = io.BytesIO()
-    np.savez(buffer, gain=np.ones(SHAPE, np.float32))
+    (np.savez if kind == "npz" else np.save)(buffer, np.ones(SHAPE, np.float32))
     return base64.b64encode(buffer.getvalue()).decode()
 
 
@@ -219,11 +219,14 @@ def _npz_base64() -> str:
     ({"leds": [{"led": 2, "relative_intensity": 1e-320}]}, None, "relative intensity 1e-320 is outside 0.001-1000"),
     ({"created_utc": "yesterday"}, None, "created_utc 'yesterday' is not an ISO 8601 instant"),
     ({"leds": [{"led": 9, "relative_intensity": 1.0}]}, None, "LED 9 is not on this ring of 7"),
+    # The map uploaded under the LED's name, not the file's: it said "gain_led1.npy is missing".
+    ({"leds": [{"led": 1, "gain": "gain_led1.npy"}]}, {"led1": "npy"},
+     "LED 1: its gain gain_led1.npy is the gain map 'gain_led1', which gain_maps does not hold (it holds 'led1')"),
 ])
 def test_an_impossible_calibration_is_refused_and_nothing_is_installed(small_config, change, gain_maps, names):
     document = {"format": "fingerprint-calibration", "version": 1, "created_utc": "2026-12-12T10:00:00Z",
                 "leds": [], **change}
-    maps = {name: _npz_base64() for name in gain_maps} if gain_maps else {}
+    maps = {name: _gain_base64(kind) for name, kind in gain_maps.items()} if gain_maps else {}
     with serving(build_service(small_config)) as base, httpx.Client(base_url=base, timeout=30) as client:
         refused = client.put("/v1/calibration", json={"document": document, "gain_maps": maps})
         assert refused.status_code == 422 and refused.json()["type"].endswith("/invalid_calibration"), refused.text

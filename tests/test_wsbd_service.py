@@ -201,9 +201,14 @@ def test_a_standard_client_drives_the_whole_sequence(rig, monkeypatch):
         assert isinstance(meta["nfiq2"], int) and 0 <= meta["nfiq2"] <= 100
     assert http.get(f"/v1/captures/{store_id}/fingerprint", params={"format": "png"}).content == downloaded.sensor_data
 
-    described = client.download_info(print_id)
-    assert described.status == "success" and described.sensor_data is None
-    assert described.metadata["applianceCaptureId"] == store_id
+    # The info is the download's metadata without the data: every format's, size included.
+    for format_id in (print_id, wsq_id, depth_id, raw_id):
+        described, downloaded_too = client.download_info(format_id), client.download(format_id)
+        assert described.status == "success" and described.sensor_data is None
+        assert described.metadata == downloaded_too.metadata, format_id
+    assert client.download_info(print_id).metadata["applianceCaptureId"] == store_id
+    assert (client.download_info(print_id).metadata["height"],
+            client.download_info(print_id).metadata["width"]) == print_image.shape
 
     small = client.thumbnail(print_id, 64)
     assert small.status == "success" and small.metadata["contentType"] == "image/png"

@@ -37,6 +37,11 @@ def put_calibration(body: CalibrationBody, request: Request) -> dict:
         except (binascii.Error, ValueError):
             raise InvalidCalibration(f"gain map {name} is not valid base64") from None
         gain_maps[name] = parse_gain_map(name, data, service.camera.shape)
+    for led in body.document.leds:
+        if led.gain is not None and led.gain.removesuffix(".npy") not in gain_maps:
+            raise InvalidCalibration(
+                f"LED {led.led}: its gain {led.gain} is the gain map {led.gain.removesuffix('.npy')!r}, which "
+                f"gain_maps does not hold (it holds {', '.join(map(repr, sorted(gain_maps))) or 'none'})")
     return service.install_calibration(document, gain_maps)
 
 

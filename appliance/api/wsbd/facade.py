@@ -239,7 +239,11 @@ class WsbdFacade:
         if isinstance(stored, Result):
             return stored
         record, fmt = stored
-        return Result(Status.SUCCESS, metadata=self._metadata(record, fmt))
+        try:
+            described = payloads.description(self.service.store, record["id"], fmt)
+        except NotFound:
+            return Result(Status.INVALID_ID, message=f"capture {capture_uuid} was deleted")
+        return Result(Status.SUCCESS, metadata={**self._metadata(record, fmt), **described})
 
     def _metadata(self, record: dict[str, Any], fmt) -> dict[str, Any]:
         return payloads.metadata(record, fmt, pixel_pitch_mm=self.service.config.rig.pixel_pitch_mm)

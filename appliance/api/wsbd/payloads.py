@@ -62,6 +62,17 @@ def data(store: CaptureStore, capture_id: str, fmt: OutputFormat,
     return body, {**extra, **size_of(body)}
 
 
+def description(store: CaptureStore, capture_id: str, fmt: OutputFormat) -> dict[str, Any]:
+    """The metadata ``data`` gives beside the bytes (an image's size, a depth map's scale),
+    for ``download/{id}/info``: the print's size is its PNG's, whatever it is encoded in."""
+    if fmt.name == "rawFrames":
+        return {}
+    if fmt.name == "printWsq":
+        return size_of(store.read_bytes(capture_id, "results/fingerprint.png"))
+    body, extra = image(store, capture_id, fmt)
+    return {**extra, **size_of(body)}
+
+
 def image(store: CaptureStore, capture_id: str, fmt: OutputFormat) -> tuple[bytes, dict[str, Any]]:
     """The PNG image behind an image format (the print, or the 16-bit depth map) and its metadata."""
 
