@@ -1,13 +1,14 @@
 """The simulator must be as hard as real skin, and its truth must be right."""
 
 import dataclasses
+import time
 
 import cv2
 import numpy as np
 import pytest
 
 from appliance.config import AppConfig, SceneConfig
-from appliance.hardware.simulated import SimulatedWorld
+from appliance.hardware.simulated import SimulatedCamera, SimulatedWorld
 from appliance.interchange import nbis_engine
 from appliance.pipeline.quality import block_figures
 from appliance.simulation.finger import ROLLED_EDGE_FADE_MM, finger_pattern, make_finger, truth_print
@@ -233,3 +234,20 @@ def test_distant_and_near_models_differ():
     assert not np.allclose(l_near[0], l_near[1])
     assert np.allclose(l_far[0], l_far[1]) and np.allclose(e_far, 1.0)
     assert e_near[1] > e_near[0]  # the nearer point is brighter
+
+
+def test_the_simulated_camera_works_out_every_leds_light_once_it_opens():
+    # Rendered on the first frame of each LED, the light made the first capture at 1.3 MP
+    # take 6 s (19 s on a loaded machine) against 1 s for the next.
+    world = SimulatedWorld.from_config(AppConfig(**SMALL_RIG))
+    camera = SimulatedCamera(world)
+    assert world._transport == {}
+    camera.open()
+    deadline = time.monotonic() + 20
+    while len(world._transport) < len(world.leds):
+        assert time.monotonic() < deadline, sorted(world._transport)
+        time.sleep(0.05)
+    ambient, frames = world.render_sequence()  # the same light as rendered on demand
+    fresh = SimulatedWorld.from_config(AppConfig(**SMALL_RIG))
+    assert np.array_equal(frames, fresh.render_sequence()[1])
+    camera.close()

@@ -115,6 +115,13 @@ class SimulatedWorld:
         else:
             self.set_led(led, level)
 
+    def prepare(self) -> None:
+        """Render every LED's light transport now, one at a time under the lock: at 1.3 MP
+        the first capture otherwise spent 6 s on them (19 s on a loaded machine)."""
+        for index in range(len(self.leds)):
+            with self._lock:
+                self._led_transport(index)
+
     def _led_transport(self, index: int) -> np.ndarray:
         # The scene is static, so each LED's noiseless light transport is rendered once.
         if index not in self._transport:
@@ -250,6 +257,7 @@ class SimulatedCamera(Camera):
         self._clock_origin_s = monotonic_s()
         self._sequence = 0
         self.is_open = False
+        self._prepared = False
 
     @property
     def bit_depth(self) -> int:
@@ -261,6 +269,9 @@ class SimulatedCamera(Camera):
 
     def open(self) -> None:
         self.is_open = True
+        if not self._prepared:  # the rig is up: its light is worked out while nobody waits yet
+            self._prepared = True
+            threading.Thread(target=self.world.prepare, name="simulated-light", daemon=True).start()
 
     def close(self) -> None:
         self.is_open = False
