@@ -11,7 +11,8 @@ import pytest
 import httpx
 
 from appliance.calibration.record import CalibrationRecord, write_record
-from appliance.errors import InvalidCalibration
+from appliance.errors import InvalidCalibration, NotFound
+from appliance.storage import calibration as calibration_module
 from appliance.storage.calibration import DOCUMENT, CalibrationStore
 from tests.inprocess_server import build_service, serving
 
@@ -61,3 +62,57 @@ def test_the_api_reports_a_damaged_calibration_and_replaces_a_calibrate_folder(s
         installed = client.put("/v1/calibration", json=body)
         assert installed.status_code == 200, installed.text
         assert client.get("/v1/calibration").json()["document"]["pixel_pitch_mm"] == 0.064
+
+
+class Crash(BaseException):
+    """The process dying at that instant: nothing after it runs."""
+
+
+def crash_at(monkeypatch, module_function: str, call: int = 1):
+    """Make the ``call``-th call of ``module.function`` (of storage.calibration's imports) die."""
+    module, name = module_function.split(".")
+    target = getattr(calibration_module, module)
+    real = getattr(target, name)
+    calls = []
+
+    def dying(*arguments, **options):
+        calls.append(arguments)
+        if len(calls) == call:
+            raise Crash(module_function)
+        return real(*arguments, **options)
+
+    monkeypatch.setattr(target, name, dying)
+
+
+def test_an_install_over_a_calibrate_folder_cut_before_its_link_is_finished_at_start(tmp_path, monkeypatch):
+    # The folder appliance calibrate wrote was moved aside, then the process died before the
+    # new link replaced it: the next start deleted every version, old and new.
+    write_calibrate_folder(tmp_path)
+    store = CalibrationStore(tmp_path)
+    crash_at(monkeypatch, "os.replace")
+    with pytest.raises(Crash):
+        store.install(document(0.064), {"gain_led1": np.ones(SHAPE, np.float32)})
+    monkeypatch.undo()
+    assert not store.link.exists()
+    restarted = CalibrationStore(tmp_path)
+    assert restarted.current()["document"]["pixel_pitch_mm"] == 0.064  # the new one, complete and checked
+    assert [p.name for p in restarted.versions.iterdir()] == [restarted.link.resolve().name]
+
+
+# Cut before its first change, the removal did not happen; cut after it, the removal is done.
+@pytest.mark.parametrize("step, removed", [("os.rename", False), ("os.unlink", True), ("shutil.rmtree", True)])
+def test_a_removal_cut_at_any_step_is_done_or_not_begun(tmp_path, monkeypatch, step, removed):
+    # Unlinked first, a version left by a cut removal was installed again at the next start.
+    store = CalibrationStore(tmp_path)
+    store.install(document(0.064), {"gain_led1": np.ones(SHAPE, np.float32)})
+    crash_at(monkeypatch, step)
+    with pytest.raises(Crash):
+        store.remove()
+    monkeypatch.undo()
+    restarted = CalibrationStore(tmp_path)
+    if removed:
+        with pytest.raises(NotFound):
+            restarted.current()
+        assert list(restarted.versions.iterdir()) == []
+    else:
+        assert restarted.current()["document"]["pixel_pitch_mm"] == 0.064

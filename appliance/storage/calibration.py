@@ -26,13 +26,15 @@ import numpy as np
 
 from appliance.calibration.record import CalibrationRecord, read_record
 from appliance.errors import BadInput, InvalidCalibration, NotFound
-from appliance.storage.atomic import atomic_folder
+from appliance.storage.atomic import TEMP_PREFIX, atomic_folder
 
 log = logging.getLogger(__name__)
 
 GAIN_MAP_NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 DOCUMENT = "calibration.json"
 LINK_PREFIX = ".calibration-link-"  # the new link, before it replaces the old one
+# A version on its way out (replaced or removed): never installed again, removed at start.
+REPLACED_PREFIX = "replaced-"
 
 
 def parse_gain_map(name: str, data: bytes, shape: tuple[int, int]) -> np.ndarray:
@@ -91,8 +93,20 @@ class CalibrationStore:
             return None
 
     def _remove_unused(self) -> None:
-        """Versions the link does not point to are leftovers of an earlier install."""
+        """Versions the link does not point to are leftovers of an earlier install.
+
+        Without any link, an install stopped after moving ``appliance calibrate``'s folder
+        aside and before placing its link (or before placing the first link): its version
+        is complete and checked, so the install is finished, not both calibrations lost.
+        """
         current = self.link.resolve().name if self.link.is_symlink() else None
+        if not self.link.is_symlink() and not self.link.exists():
+            installs = sorted(folder.name for folder in self.versions.iterdir()
+                              if not folder.name.startswith((REPLACED_PREFIX, TEMP_PREFIX)))
+            if installs:
+                current = installs[-1]
+                self._point_link_to(current)
+                log.warning("finished an interrupted calibration install: %s", current)
         for folder in self.versions.iterdir():
             if folder.name != current:
                 shutil.rmtree(folder, ignore_errors=True)
@@ -145,22 +159,32 @@ class CalibrationStore:
                 raise InvalidCalibration(exc.detail) from None
             if check is not None:
                 check(record)
-        temporary_link = self.link.parent / f"{LINK_PREFIX}{uuid.uuid4().hex[:8]}"
-        os.symlink(Path("calibrations") / stamp, temporary_link)
         previous = self._previous_version()
-        os.replace(temporary_link, self.link)
+        self._point_link_to(stamp)
         if previous is not None and previous.name != stamp:
             shutil.rmtree(previous, ignore_errors=True)
         self._installed = parse_stamp(document["installed"])
         return self.current()
 
+    def _point_link_to(self, version: str) -> None:
+        temporary_link = self.link.parent / f"{LINK_PREFIX}{uuid.uuid4().hex[:8]}"
+        os.symlink(Path("calibrations") / version, temporary_link)
+        os.replace(temporary_link, self.link)
+
     def remove(self) -> None:
-        """Remove the installed calibration: captures use the configured rig again."""
+        """Remove the installed calibration: captures use the configured rig again.
+
+        The version is marked replaced before the link goes, so that an interruption at
+        any step leaves no calibration rather than bring this one back at the next start."""
         previous = self._previous_version()
         if previous is None:
             raise NotFound("no calibration is installed")
         if self.link.is_symlink():
+            marked = previous.with_name(REPLACED_PREFIX + previous.name)
+            if previous.exists():
+                os.rename(previous, marked)
             self.link.unlink()
+            previous = marked
         shutil.rmtree(previous, ignore_errors=True)
         self._installed = None
 
@@ -181,7 +205,7 @@ class CalibrationStore:
         if self.link.is_symlink():
             return self.link.resolve()
         if self.link.is_dir():
-            aside = self.versions / new_version_stamp()
+            aside = self.versions / f"{REPLACED_PREFIX}{new_version_stamp()}"
             os.rename(self.link, aside)
             return aside
         return None
