@@ -278,7 +278,8 @@ def test_a_controller_that_hears_but_stops_answering_is_told_to_switch_off(contr
     controller.set_led(2, 1.0)
     emulator.faults.drop_all_replies = True
     wait_until(lambda: controller.status()["link"] in ("down", "reconnecting"))
-    assert emulator.lit() == {}
+    # The blind ALL_OFF is written before the link says down; the emulator reads it a moment later.
+    wait_until(lambda: emulator.lit() == {}, timeout_s=1.0)
     time.sleep(2 * WATCHDOG_S)  # and it stays off while the host keeps trying to reconnect
     assert emulator.lit() == {}
 
@@ -294,3 +295,18 @@ def test_open_fails_cleanly_when_nothing_is_there(tmp_path) -> None:
     controller = ProtocolLedController(SerialTransport(str(tmp_path / "missing")), FAST_LINK)
     with pytest.raises(ControllerUnavailable, match="No such file or directory"):
         controller.open()
+
+
+def test_status_reports_the_levels_the_controller_acknowledged(controller, emulator) -> None:
+    # The daemon's status showed link and counters but never which LEDs were lit (the
+    # simulated controller did); GET_STATUS was only ever read by the leds command.
+    assert controller.status()["lit"] == [0.0] * 5  # open switched them off
+    controller.set_led(2, 1.0)
+    controller.set_led(4, 0.25)
+    assert controller.status()["lit"] == pytest.approx([0.0, 1.0, 0.0, 0.25, 0.0], abs=1e-4)  # 16-bit levels
+    assert {k + 1 for k, level in enumerate(controller.status()["lit"]) if level} == set(emulator.lit())
+    emulator.reboot()  # the firmware starts dark, and the host does not know it yet
+    wait_until(lambda: _counters(controller)["reboots"] == 1)
+    assert controller.status()["lit"] is None  # unknown until the next acknowledged command
+    controller.all_off()
+    assert controller.status()["lit"] == [0.0] * 5

@@ -41,6 +41,12 @@ class ProtocolLedController(LedController):
         self.link = ControllerLink(transport, settings)
         self.expected_led_count = expected_led_count
         self.last_status: Status | None = None
+        # Each LED's level as the controller last acknowledged it (what status reports as
+        # "lit", as the simulated controller does); None once a command's fate is unknown.
+        # Known only for the link's session it was acknowledged in: a reconnection or a
+        # reboot since leaves them to the firmware.
+        self._levels: list[float] | None = None
+        self._levels_session: tuple[int, int] | None = None
 
     @property
     def led_count(self) -> int:
@@ -67,10 +73,21 @@ class ProtocolLedController(LedController):
             raise ValueError(f"LED {led} does not exist: this controller has LEDs 1 to {self.led_count}")
         if not 0.0 <= level <= 1.0:
             raise ValueError(f"level {level} outside [0, 1]")
-        return self._command(SetLed(index=led - 1, level=round(level * LEVEL_FULL)))
+        acknowledged_s = self._command(SetLed(index=led - 1, level=round(level * LEVEL_FULL)))
+        if self._levels is not None and self._levels_session == self._session():
+            self._levels[led - 1] = round(level * LEVEL_FULL) / LEVEL_FULL
+        return acknowledged_s
 
     def all_off(self) -> float:
-        return self._command(AllOff())
+        acknowledged_s = self._command(AllOff())
+        self._all_acknowledged_off()
+        return acknowledged_s
+
+    def _session(self) -> tuple[int, int]:
+        return self.link.counters.reconnects, self.link.counters.reboots
+
+    def _all_acknowledged_off(self) -> None:
+        self._levels, self._levels_session = [0.0] * self.led_count, self._session()
 
     def read_status(self) -> dict[str, Any]:
         """Ask the controller for its fault flags and temperature."""
@@ -100,7 +117,8 @@ class ProtocolLedController(LedController):
                                      f"({self.link.last_error or 'link lost'})")
 
     def status(self) -> dict[str, Any]:
-        status = self.link.snapshot()
+        known = self.link.state is LinkState.UP and self._levels_session == self._session()
+        status = {**self.link.snapshot(), "lit": list(self._levels) if known and self._levels is not None else None}
         if self.last_status is not None:
             status["controller"] = _describe_status(self.last_status)
         return status
@@ -112,12 +130,18 @@ class ProtocolLedController(LedController):
     def _call(self, message: Request):
         # ALL_OFF goes out under the same lock as the failed command, before a heartbeat
         # could find the link broken and leave the LEDs to the firmware's watchdog.
-        return self.link.request(message, fallback=AllOff())
+        try:
+            return self.link.request(message, fallback=AllOff())
+        except HardwareError:
+            self._levels = None  # the command's, and the fallback's, fate are unknown
+            raise
 
     def _best_effort_off(self) -> None:
         try:
             self.link.request(AllOff())
+            self._all_acknowledged_off()
         except HardwareError as exc:
+            self._levels = None
             # Nothing more to do from here: the firmware's watchdog switches them off.
             log.warning("could not switch the LEDs off: %s", exc.detail)
 
