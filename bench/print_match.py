@@ -9,8 +9,9 @@ Run from the repository root::
     python -m bench.print_match --ids 6,17 --sizes 1.3  # chosen fingers (impostors among them only)
     python -m bench.print_match --ids 2,6 --nfiq2-detail  # why NFIQ 2 of print and truth differ
 
-Every finger has its own identity (ridge pattern) and pose (roll, pitch, position and
-height, drawn from its id). Each is rendered at each size on the default rig (near LEDs,
+Every finger has its own identity (ridge pattern), size, skin (albedo 0.30-0.65 and its
+mottling, an oil film 0.15-0.6 of the diffuse, ridges 30-60 µm peak to valley) and pose
+(roll, pitch, position and height), all drawn from its id. Each is rendered at each size on the default rig (near LEDs,
 speculars, shadows, noise), built with errors and calibrated as a real one
 (``bench/calibrated_rig.py``), reconstructed, and its 500 ppi print compared with the
 finger's rolled truth print: MINDTCT minutiae, the Bozorth3 genuine score against the
@@ -53,6 +54,21 @@ from bench.calibrated_rig import pipeline_inputs, simulator_settings
 from bench.reconstruct import SIZES
 
 
+def finger_of(finger_id: int) -> dict[str, float]:
+    """The finger itself, different for every id: its pattern, size and skin (pale to dark,
+    dry to oily, sharp to worn ridges); its truth print is of this finger."""
+    rng = np.random.default_rng([finger_id, 98])
+    return {
+        "finger_id": finger_id,
+        "finger_width_mm": float(rng.uniform(13.5, 17.5)),
+        "finger_height_mm": float(rng.uniform(5.0, 7.0)),
+        "albedo": float(rng.uniform(0.3, 0.65)),
+        "albedo_variation": float(rng.uniform(0.1, 0.3)),
+        "specular_strength": float(rng.uniform(0.15, 0.6)),
+        "ridge_amplitude_mm": float(rng.uniform(0.015, 0.03)),
+    }
+
+
 def pose_of(finger_id: int) -> dict[str, float]:
     """A plausible placement, different for every finger: within what a kiosk's guidance allows."""
     rng = np.random.default_rng([finger_id, 99])
@@ -74,7 +90,7 @@ def capture_print(finger_id: int, size: str, surface: str = "reconstructed",
     config = AppConfig(
         camera={"backend": "simulated", "width": width, "height": height, "bit_depth": 10},
         rig={"pixel_pitch_mm": pitch},
-        simulator={"finger_id": finger_id, "seed": finger_id, **pose_of(finger_id), **simulator_settings(rig)},
+        simulator={**finger_of(finger_id), "seed": finger_id, **pose_of(finger_id), **simulator_settings(rig)},
     )
     world = SimulatedWorld.from_config(config)
     if surface == "truth":
@@ -131,7 +147,7 @@ def truth_prints(ids: list[int]) -> tuple[dict, dict]:
     """Each finger's rolled truth print (it depends on the finger, not on its pose) and its
     MINDTCT minutiae, by finger id: all made before any print is scored, so that every
     print meets every other finger's truth print whatever the order of the fingers."""
-    truths = {finger_id: SimulatedWorld.from_config(AppConfig(simulator={"finger_id": finger_id})).truth_print()
+    truths = {finger_id: SimulatedWorld.from_config(AppConfig(simulator=finger_of(finger_id))).truth_print()
               for finger_id in ids}
     return truths, {finger_id: nbis_engine.minutiae(truth.image) for finger_id, truth in truths.items()}
 
