@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import errno
 import io
 import json
 
@@ -11,7 +12,7 @@ import pytest
 import httpx
 
 from appliance.calibration.record import CalibrationRecord, write_record
-from appliance.errors import InvalidCalibration, NotFound
+from appliance.errors import InvalidCalibration, NotFound, StorageUnavailable
 from appliance.storage import calibration as calibration_module
 from appliance.storage.calibration import DOCUMENT, CalibrationStore
 from tests.inprocess_server import build_service, serving
@@ -99,6 +100,30 @@ def test_an_install_over_a_calibrate_folder_cut_before_its_link_is_finished_at_s
     assert [p.name for p in restarted.versions.iterdir()] == [restarted.link.resolve().name]
 
 
+@pytest.mark.parametrize("step", ["symlink", "rename", "replace"])
+def test_an_install_that_cannot_place_its_link_keeps_the_calibration_in_use(tmp_path, monkeypatch, step):
+    # The calibrate folder was moved aside before the new link existed: a failed link left
+    # the running daemon with no calibration at all, and the failure was a bare OSError.
+    write_calibrate_folder(tmp_path)
+    store = CalibrationStore(tmp_path)
+    real = getattr(calibration_module.os, step)
+    link_steps = {"symlink": lambda target: ".calibration-link-" in target,
+                  "rename": lambda target: "replaced-" in target,  # the calibrate folder moved aside
+                  "replace": lambda target: target == str(store.link)}
+
+    def read_only(source, target, **options):
+        if link_steps[step](str(target)):
+            raise OSError(errno.EROFS, "Read-only file system")
+        return real(source, target, **options)
+
+    monkeypatch.setattr(calibration_module.os, step, read_only)
+    with pytest.raises(StorageUnavailable, match="Read-only"):
+        store.install(document(0.064), {"gain_led1": np.ones(SHAPE, np.float32)})
+    monkeypatch.undo()
+    assert store.current()["document"]["pixel_pitch_mm"] == 0.05
+    assert list(store.versions.iterdir()) == [] and not list(tmp_path.glob(".calibration-link-*"))
+
+
 # Cut before its first change, the removal did not happen; cut after it, the removal is done.
 @pytest.mark.parametrize("step, removed", [("os.rename", False), ("os.unlink", True), ("shutil.rmtree", True)])
 def test_a_removal_cut_at_any_step_is_done_or_not_begun(tmp_path, monkeypatch, step, removed):
@@ -113,6 +138,8 @@ def test_a_removal_cut_at_any_step_is_done_or_not_begun(tmp_path, monkeypatch, s
     if removed:
         with pytest.raises(NotFound):
             restarted.current()
-        assert list(restarted.versions.iterdir()) == []
+        with pytest.raises(NotFound):  # a dangling link is no calibration to remove
+            restarted.remove()
+        assert list(restarted.versions.iterdir()) == [] and not restarted.link.is_symlink()
     else:
         assert restarted.current()["document"]["pixel_pitch_mm"] == 0.064

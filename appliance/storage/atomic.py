@@ -122,13 +122,13 @@ def atomic_folder(final: Path) -> Iterator[Path]:
         final.parent.mkdir(parents=True, exist_ok=True)
         temporary.mkdir()
     except OSError as exc:
-        raise _storage_error(exc, final.parent, final.name) from exc
+        raise storage_error(exc, final.parent, final.name) from exc
     try:
         yield temporary
         _fsync_tree(temporary)
         os.rename(temporary, final)
     except OSError as exc:
-        error = _storage_error(exc, final.parent, final.name)
+        error = storage_error(exc, final.parent, final.name)
         shutil.rmtree(temporary, ignore_errors=True)
         raise error from exc
     except BaseException:
@@ -151,13 +151,13 @@ def write_file_atomically(path: Path, data: bytes) -> None:
         os.replace(temporary, path)
         _fsync_folder(path.parent)
     except OSError as exc:
-        error = _storage_error(exc, path.parent, path.name)
+        error = storage_error(exc, path.parent, path.name)
         with contextlib.suppress(OSError):
             temporary.unlink(missing_ok=True)
         raise error from exc
 
 
-def _storage_error(exc: OSError, folder: Path, name: str) -> StorageFull | StorageUnavailable:
+def storage_error(exc: OSError, folder: Path, name: str) -> StorageFull | StorageUnavailable:
     """What a failed write of ``name`` into ``folder`` tells a client: a full disk, or a
     store that cannot be written (read-only, no permission, gone), with the OS's reason.
     Called before the write's leftovers are removed (see ``_out_of_space``)."""

@@ -10,6 +10,7 @@ record before the link moves, so a record the pipeline cannot use is never insta
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import io
 import json
@@ -26,7 +27,7 @@ import numpy as np
 
 from appliance.calibration.record import CalibrationRecord, read_record
 from appliance.errors import BadInput, InvalidCalibration, NotFound
-from appliance.storage.atomic import TEMP_PREFIX, atomic_folder
+from appliance.storage.atomic import TEMP_PREFIX, atomic_folder, storage_error
 
 log = logging.getLogger(__name__)
 
@@ -99,6 +100,9 @@ class CalibrationStore:
         aside and before placing its link (or before placing the first link): its version
         is complete and checked, so the install is finished, not both calibrations lost.
         """
+        if self.link.is_symlink() and not self.link.exists():
+            # A removal stopped after its version was marked replaced: nothing is installed.
+            self.link.unlink()
         current = self.link.resolve().name if self.link.is_symlink() else None
         if not self.link.is_symlink() and not self.link.exists():
             installs = sorted(folder.name for folder in self.versions.iterdir()
@@ -159,24 +163,48 @@ class CalibrationStore:
                 raise InvalidCalibration(exc.detail) from None
             if check is not None:
                 check(record)
-        previous = self._previous_version()
-        self._point_link_to(stamp)
-        if previous is not None and previous.name != stamp:
+        previous = self._swap_link_to(stamp)
+        if previous is not None:
             shutil.rmtree(previous, ignore_errors=True)
         self._installed = parse_stamp(document["installed"])
         return self.current()
 
-    def _point_link_to(self, version: str) -> None:
+    def _new_link_to(self, version: str) -> Path:
         temporary_link = self.link.parent / f"{LINK_PREFIX}{uuid.uuid4().hex[:8]}"
         os.symlink(Path("calibrations") / version, temporary_link)
-        os.replace(temporary_link, self.link)
+        return temporary_link
+
+    def _point_link_to(self, version: str) -> None:
+        os.replace(self._new_link_to(version), self.link)
+
+    def _swap_link_to(self, version: str) -> Path | None:
+        """Point the link at a new version; the version it pointed to, to remove.
+
+        The new link is made before anything is moved, so a failure (a full disk, a
+        read-only state directory) leaves the installed calibration as it was."""
+        temporary_link: Path | None = None
+        aside: Path | None = None
+        try:
+            temporary_link = self._new_link_to(version)
+            previous, aside = self._previous_version()
+            os.replace(temporary_link, self.link)
+            return previous
+        except OSError as exc:
+            error = storage_error(exc, self.link.parent, "the calibration")
+            with contextlib.suppress(OSError):
+                if temporary_link is not None:
+                    temporary_link.unlink(missing_ok=True)
+                if aside is not None:  # put ``appliance calibrate``'s folder back where it was
+                    os.rename(aside, self.link)
+            shutil.rmtree(self.versions / version, ignore_errors=True)
+            raise error from exc
 
     def remove(self) -> None:
         """Remove the installed calibration: captures use the configured rig again.
 
         The version is marked replaced before the link goes, so that an interruption at
         any step leaves no calibration rather than bring this one back at the next start."""
-        previous = self._previous_version()
+        previous, _ = self._previous_version()
         if previous is None:
             raise NotFound("no calibration is installed")
         if self.link.is_symlink():
@@ -196,16 +224,17 @@ class CalibrationStore:
         except OSError:
             return None
 
-    def _previous_version(self) -> Path | None:
-        """The version folder the link points to, to remove once the new one is installed.
+    def _previous_version(self) -> tuple[Path | None, Path | None]:
+        """The version folder the link points to, to remove once the new one is installed,
+        and, when it had to be moved, where it went.
 
         ``appliance calibrate`` writes a real folder where the link goes; a link cannot
         replace a folder in one rename, so that folder is first moved among the versions.
         """
         if self.link.is_symlink():
-            return self.link.resolve()
+            return self.link.resolve(), None
         if self.link.is_dir():
             aside = self.versions / f"{REPLACED_PREFIX}{new_version_stamp()}"
             os.rename(self.link, aside)
-            return aside
-        return None
+            return aside, aside
+        return None, None
