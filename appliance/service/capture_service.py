@@ -63,6 +63,11 @@ DELETED_REMEMBERED = 256
 DEFAULT_JOB_S = 5.0
 # How often the idle hardware thread looks for a job or a preview client, seconds.
 IDLE_POLL_S = 0.2
+# Devices that failed are opened again after 1 s, then 2, 4 and at most 10 s, until they
+# have stayed open this long.
+FIRST_RETRY_S = 1.0
+LONGEST_RETRY_S = 10.0
+STEADY_AFTER_OPEN_S = 30.0
 
 
 # What SIGHUP may change in a running daemon: the devices, the bind address, the store's
@@ -321,7 +326,7 @@ class CaptureService:
 
     def _run(self) -> None:
         self.pipeline.start()
-        retry_s, next_open_s = 1.0, 0.0
+        retry_s, next_open_s, opened_s = FIRST_RETRY_S, 0.0, time.monotonic()
         while not self._stopping.is_set():
             self.heartbeat_s = time.monotonic()
             self._expire_waiting()
@@ -331,18 +336,25 @@ class CaptureService:
                     continue
                 if not self._open_hardware():
                     next_open_s = time.monotonic() + retry_s
-                    retry_s = min(retry_s * 2, 10.0)
+                    retry_s = min(retry_s * 2, LONGEST_RETRY_S)
                     continue
-            retry_s = 1.0
+                opened_s = time.monotonic()
+            # The back-off ends once the rig has stayed up: a controller that opens and
+            # drops again at once is retried ever less often, and logged once.
+            if time.monotonic() - opened_s >= STEADY_AFTER_OPEN_S:
+                retry_s = FIRST_RETRY_S
             self._retention_due()
             self._refresh_calibration_state()
             # A controller whose link went down while the rig idles is a fault now, in
             # /healthz and status, not when the next capture fails on it.
             lost = self.leds.link_problem()
             if lost is not None:
-                log.error("rig fault: %s; retrying", lost.detail)
+                backing_off = retry_s > FIRST_RETRY_S
+                log.log(logging.DEBUG if backing_off else logging.ERROR, "rig fault: %s; retrying", lost.detail)
                 self._retrying_after = lost.problem_type
                 self._hardware_failed(lost)
+                next_open_s = time.monotonic() + retry_s
+                retry_s = min(retry_s * 2, LONGEST_RETRY_S)
                 continue
             try:
                 job = self._queue.get(timeout=self.preview.wait_s() if self.preview.wanted else IDLE_POLL_S)

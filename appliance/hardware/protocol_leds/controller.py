@@ -7,9 +7,11 @@ first, 16-bit levels), and switches everything off on every error path.
 from __future__ import annotations
 
 import logging
+import time
 from typing import Any
 
 from firmware_protocol import LEVEL_FULL, AllOff, Capability, GetStatus, SetLed, Status
+from firmware_protocol.constants import WATCHDOG_TIMEOUT_MS
 from firmware_protocol.messages import Request
 
 from appliance.errors import ControllerUnavailable, HardwareError
@@ -18,6 +20,10 @@ from appliance.hardware.protocol_leds.link import ControllerLink, LinkSettings, 
 from appliance.hardware.protocol_leds.transport import Transport
 
 log = logging.getLogger(__name__)
+
+# How long the link may stay down before the idle rig is in fault: the keeper's first
+# reconnections come sooner, and the firmware's watchdog has switched the LEDs off by then.
+LINK_GRACE_S = WATCHDOG_TIMEOUT_MS / 1000
 
 
 class ProtocolLedController(LedController):
@@ -42,9 +48,10 @@ class ProtocolLedController(LedController):
         self.expected_led_count = expected_led_count
         self.last_status: Status | None = None
         # Each LED's level as the controller last acknowledged it (what status reports as
-        # "lit", as the simulated controller does); None once a command's fate is unknown.
-        # Known only for the link's session it was acknowledged in: a reconnection or a
-        # reboot since leaves them to the firmware.
+        # "lit", as the simulated controller does); None once a command's fate is unknown,
+        # known again after the next acknowledged ALL_OFF (all_off, open, close). Known
+        # only for the link's session it was acknowledged in: a reconnection or a reboot
+        # since leaves them to the firmware. Read once into a local: other threads set it.
         self._levels: list[float] | None = None
         self._levels_session: tuple[int, int] | None = None
 
@@ -74,8 +81,9 @@ class ProtocolLedController(LedController):
         if not 0.0 <= level <= 1.0:
             raise ValueError(f"level {level} outside [0, 1]")
         acknowledged_s = self._command(SetLed(index=led - 1, level=round(level * LEVEL_FULL)))
-        if self._levels is not None and self._levels_session == self._session():
-            self._levels[led - 1] = round(level * LEVEL_FULL) / LEVEL_FULL
+        levels = self._levels
+        if levels is not None and self._levels_session == self._session():
+            levels[led - 1] = round(level * LEVEL_FULL) / LEVEL_FULL
         return acknowledged_s
 
     def all_off(self) -> float:
@@ -111,14 +119,19 @@ class ProtocolLedController(LedController):
         return described
 
     def link_problem(self) -> ControllerUnavailable | None:
-        if self.link.state not in (LinkState.DOWN, LinkState.RECONNECTING):
+        """A fault once the link has stayed down longer than ``LINK_GRACE_S``: one that the
+        keeper reconnects sooner (a glitch on the line) is none."""
+        down_since_s = self.link.down_since_s
+        if (self.link.state not in (LinkState.DOWN, LinkState.RECONNECTING) or down_since_s is None
+                or time.monotonic() - down_since_s <= LINK_GRACE_S):
             return None
         return ControllerUnavailable(f"the LED controller on {self.link.transport.description} stopped answering "
                                      f"({self.link.last_error or 'link lost'})")
 
     def status(self) -> dict[str, Any]:
-        known = self.link.state is LinkState.UP and self._levels_session == self._session()
-        status = {**self.link.snapshot(), "lit": list(self._levels) if known and self._levels is not None else None}
+        levels = self._levels
+        known = levels is not None and self.link.state is LinkState.UP and self._levels_session == self._session()
+        status = {**self.link.snapshot(), "lit": list(levels) if known else None}
         if self.last_status is not None:
             status["controller"] = _describe_status(self.last_status)
         return status
