@@ -72,7 +72,7 @@ class Section(BaseModel):
 
 
 class ApiConfig(Section):
-    host: str = Field("127.0.0.1", min_length=1, description="Address to bind; loopback by default. Any other needs API keys.")
+    host: str = Field("127.0.0.1", min_length=1, pattern=r"^\S+$", description="Address to bind; loopback by default. Any other needs API keys.")
     port: int = Field(8321, ge=1, le=65535, description="TCP port.")
     unix_socket: ConfigPath | None = Field(None, description="Serve on this unix socket instead of host and port.")
     queue_size: int = Field(4, ge=1, le=64, description="Captures that may wait behind the running one.")
@@ -285,7 +285,8 @@ class HidLedsConfig(LedLinkTimingConfig):
     backend: Literal["hid"] = "hid"
     vid: int = Field(ge=0, le=0xFFFF, description="USB vendor id (YAML accepts 0x1209).")
     pid: int = Field(ge=0, le=0xFFFF, description="USB product id.")
-    serial: str | None = Field(None, description="USB serial number string; needed only with several controllers.")
+    serial: str | None = Field(None, min_length=1,
+                               description="USB serial number string; needed only with several controllers.")
     report_id: int = Field(0, ge=0, le=255, description="HID report id; 0 for unnumbered reports.")
     report_size: int = Field(64, ge=8, le=1024, description="Data bytes per HID report, report id excluded.")
 

@@ -86,10 +86,10 @@ def calibration(rig_key: str) -> CalibrationRecord:
         config_file = Path(folder) / "config.yaml"
         config_file.write_text(yaml.safe_dump({**json.loads(rig_key), "store": {"path": str(Path(folder) / "store")}}))
         for step in CALIBRATION_STEPS:
-            out = io.StringIO()
-            with contextlib.redirect_stdout(out):
+            out, err = io.StringIO(), io.StringIO()
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
                 code = appliance_main(["--config", str(config_file), "calibrate", step, "--simulate",
                                        "--out", str(Path(folder) / "calibration")])
-            if code != 0:
-                raise RuntimeError(f"calibrate {step} --simulate failed ({code}): {out.getvalue()}")
+            if code != 0:  # the command says why on stderr
+                raise RuntimeError(f"calibrate {step} --simulate failed ({code}): {err.getvalue()}{out.getvalue()}")
         return read_record_if_present(Path(folder) / "calibration")

@@ -105,16 +105,18 @@ def finished_capture(service):
 
 @pytest.fixture
 def tmpfs(tmp_path: Path):
-    """``mount(size_mb)``: a new tmpfs of that size under ``tmp_path``, unmounted after the
+    """``mount(size_mb, inodes=None)``: a new tmpfs of that size (and as many files and
+    folders, counting its root, when ``inodes`` is given) under ``tmp_path``, unmounted after the
     test (a full or a read-only filesystem, made for real). Needs root, as CI has."""
     if os.geteuid() != 0:
         pytest.skip("mounting a tmpfs needs root (CI runs as root)")
     mounted: list[Path] = []
 
-    def mount(size_mb: int) -> Path:
+    def mount(size_mb: int, *, inodes: int | None = None) -> Path:
         point = tmp_path / f"tmpfs-{len(mounted)}"
         point.mkdir()
-        subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "tmpfs", str(point)], check=True)
+        options = f"size={size_mb}m" + (f",nr_inodes={inodes}" if inodes else "")
+        subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(point)], check=True)
         mounted.append(point)
         return point
 

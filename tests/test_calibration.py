@@ -390,11 +390,13 @@ def test_calibrate_command_simulated_end_to_end(tmp_path, write_config, capsys):
     assert (tmp_path / "store" / "calibration" / "calibration.json").is_file()
 
 
-def test_calibrate_sphere_from_folders_with_short_exposures(tmp_path, write_config, capsys):
+@pytest.mark.parametrize("light_model", ["near", "distant"])
+def test_calibrate_sphere_from_folders_with_short_exposures(tmp_path, write_config, capsys, light_model):
     """The folder layout the README gives: LED frames, short/ beside them, placement.json.
 
     The frames are of a rig built off its design, and the command is given the design: the
-    positions it finds must be the rig's, not the ones it was told."""
+    positions it finds must be the rig's, not the ones it was told. Real LEDs are near
+    whichever model the pipeline uses: a distant-light configuration measured no positions."""
     config = AppConfig(**SMALL_RIG)
     as_built = AppConfig(**deep_merge(SMALL_RIG, AS_BUILT))
     folders = []
@@ -408,7 +410,7 @@ def test_calibrate_sphere_from_folders_with_short_exposures(tmp_path, write_conf
         (folder / "placement.json").write_text(json.dumps({"centre_z_mm": centre[2]}))
         folders.append(str(folder))
     out = tmp_path / "cal"
-    assert main(["--config", str(write_config()), "calibrate", "sphere", *folders, "--radius-mm", str(RADIUS_MM),
+    assert main(["--config", str(write_config({"rig": {"light_model": light_model}})), "calibrate", "sphere", *folders, "--radius-mm", str(RADIUS_MM),
                  "--out", str(out)]) == 0, capsys.readouterr().err
     assert json.loads(capsys.readouterr().out)["short_exposures"] == 3
     record = read_record(out)
@@ -417,7 +419,7 @@ def test_calibrate_sphere_from_folders_with_short_exposures(tmp_path, write_conf
         assert np.linalg.norm(np.subtract(truth, design)) > 1.5, number  # so the check below can tell them apart
         assert np.linalg.norm(record.leds[number].position_mm - truth) < 0.3, number
     (tmp_path / "place1" / "short" / "led3.png").unlink()
-    assert main(["--config", str(write_config()), "calibrate", "sphere", *folders, "--radius-mm", str(RADIUS_MM),
+    assert main(["--config", str(write_config({"rig": {"light_model": light_model}})), "calibrate", "sphere", *folders, "--radius-mm", str(RADIUS_MM),
                  "--out", str(tmp_path / "other")]) == 2
     assert "place1/short: led3.png is missing" in capsys.readouterr().err
 

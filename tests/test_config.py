@@ -64,6 +64,7 @@ def test_environment_overrides_merge_into_the_file_and_take_json_where_a_key_hol
     ("APPLIANCE_API__KEYS_FILE", " ", "api.keys_file = ' ': Value error, must not be empty"),
     ("APPLIANCE_STORE__ENCRYPTION_KEY_FILE", "", "store.encryption_key_file = '': Value error, must not be empty"),
     ("APPLIANCE_API__HOST", "", "api.host = '': String should have at least 1 character (set by APPLIANCE_API__HOST)"),
+    ("APPLIANCE_API__HOST", " ", "api.host = ' ': String should match pattern"),
 ])
 def test_a_bad_environment_value_names_the_variable_or_key(write_config, monkeypatch, name, value, expected):
     path = write_config({})
@@ -86,6 +87,7 @@ def test_a_bad_environment_value_names_the_variable_or_key(write_config, monkeyp
         ({"interchange": {"device_serial": "SN\x1d9.999:X"}}, "interchange.device_serial = 'SN\\x1d9.999:X'"),
         ({"api": {"unix_socket": ""}}, "api.unix_socket = '': Value error, must not be empty: give a path"),
         ({"leds": {"backend": "serial", "port": ""}}, "leds.serial.port = ''"),
+        ({"leds": {"backend": "hid", "serial": ""}}, "leds.hid.serial = ''"),
         ({"camera": {"backend": "v4l2", "device": "", "width": 640, "height": 480}}, "camera.v4l2.device = ''"),
     ],
 )

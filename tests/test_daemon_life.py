@@ -18,8 +18,12 @@ import uvicorn
 import yaml
 
 from appliance.api.server import ApplianceServer
+from appliance.commands.serve import listening_socket
+from appliance.config import AppConfig
+from appliance.errors import ConfigError
 from appliance.service.sd_notify import Notifier
 from tests import service_process
+from tests.conftest import SMALL_RIG, deep_merge, private_state
 from tests.service_process import Daemon, running_daemon, wait_for_job
 
 
@@ -217,8 +221,11 @@ def test_a_second_daemon_on_the_same_store_is_refused_and_the_first_keeps_its_jo
     with running_daemon(config) as first, httpx.Client(base_url=first.base, timeout=30) as client:
         job = client.post("/v1/captures", json={}).headers["location"]
         second = Daemon(config)
-        assert second.wait(30) == 2
-        assert "is in use by another appliance daemon" in second.output
+        try:
+            assert second.wait(30) == 2
+            assert "is in use by another appliance daemon" in second.output
+        finally:
+            second.stop()
         assert wait_for_job(client, job)["state"] == "succeeded"
 
 
@@ -265,6 +272,27 @@ def test_a_served_unix_socket_is_not_taken_over_and_a_stale_one_is(write_config,
         shutil.rmtree(folder, ignore_errors=True)
 
 
+def test_a_unix_socket_too_busy_to_answer_is_not_taken_over(tmp_path):
+    # Every failed connection counted as stale: a daemon whose backlog was full at that
+    # instant (EAGAIN) had its socket unlinked under it.
+    folder = tempfile.mkdtemp(prefix="uds-")
+    path = os.path.join(folder, "api.sock")
+    config = AppConfig(**deep_merge(deep_merge(SMALL_RIG, private_state(tmp_path)), {"api": {"unix_socket": path}}))
+    busy = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    queued = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        busy.bind(path)
+        busy.listen(0)
+        queued.connect(path)  # the backlog is full now; it is never accepted
+        with pytest.raises(ConfigError, match="is not free: it cannot be checked"):
+            listening_socket(config, "127.0.0.1", 0)
+        assert os.path.exists(path)
+    finally:
+        queued.close()
+        busy.close()
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def test_sigterm_with_live_streams_open_ends_them_and_exits_at_once(write_config):
     # The operator page always holds the preview and the event stream: uvicorn waited out
     # its graceful timeout for them (stop_timeout_s / 2, 5 s), then logged their
@@ -272,18 +300,19 @@ def test_sigterm_with_live_streams_open_ends_them_and_exits_at_once(write_config
     config_path = write_config({"daemon": {"stop_timeout_s": 10}})
     with running_daemon(config_path) as daemon:
         ended: dict[str, bool] = {}
+        streaming = {path: threading.Event() for path in ("/v1/events", "/v1/preview.mjpeg")}
 
         def read_to_the_end(path: str) -> None:
             with httpx.Client(base_url=daemon.base, timeout=30) as client, client.stream("GET", path) as stream:
                 for _ in stream.iter_bytes():
-                    pass
+                    streaming[path].set()
                 ended[path] = True  # the body ended cleanly, not with a broken connection
 
-        readers = [threading.Thread(target=read_to_the_end, args=(path,), daemon=True)
-                   for path in ("/v1/events", "/v1/preview.mjpeg")]
+        readers = [threading.Thread(target=read_to_the_end, args=(path,), daemon=True) for path in streaming]
         for reader in readers:
             reader.start()
-        time.sleep(2.0)  # both streaming
+        for path, first_bytes in streaming.items():
+            assert first_bytes.wait(30), f"{path} sent nothing"
         started = time.monotonic()
         daemon.signal(signal.SIGTERM)
         assert daemon.wait(15) == 0

@@ -3,6 +3,8 @@
 
 import errno
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -11,7 +13,7 @@ from appliance.errors import ConfigError
 from appliance.storage import atomic
 from appliance.service.jobs import CaptureRequest, Job
 from appliance.storage.store import new_capture_id
-from tests.conftest import SMALL_RIG, deep_merge, private_state
+from tests.conftest import SMALL_RIG, deep_merge, private_state, subprocess_env
 from tests.inprocess_server import build_service, hardware_open
 
 
@@ -48,3 +50,16 @@ def test_a_full_store_is_no_configuration_error(tmp_path, monkeypatch, code, ref
             atomic.check_writable_folder(tmp_path, what="store.path", error=ConfigError)
     else:
         atomic.check_writable_folder(tmp_path, what="store.path", error=ConfigError)
+
+
+def test_a_store_folder_that_a_full_disk_cannot_hold_stops_serve_with_one_line(write_config, tmpfs):
+    # The start-up probe lets a full disk pass (the daemon answers 507 once running), but
+    # the store lock's mkdir then raised ENOSPC: a traceback and exit 1.
+    full = tmpfs(1, inodes=2)  # its root and one file: no room for another file or folder
+    (full / "filler").touch()
+    path = write_config({"store": {"path": str(full / "store")}})
+    done = subprocess.run([sys.executable, "-m", "appliance", "--config", str(path), "serve"],
+                          capture_output=True, text=True, timeout=60, env=subprocess_env())
+    assert done.returncode == 1, done.stderr
+    assert "no space left to store the store's folder store" in done.stderr
+    assert "Traceback" not in done.stderr

@@ -144,3 +144,23 @@ def test_an_enrolment_whose_accepted_print_was_deleted_says_so_and_sends_no_tran
         assert attempt["state"] == "lost" and attempt["reasons"][0]["code"] == "capture_lost"
         with pytest.raises(RigBusy, match=f"the print of right_index \\(capture {capture}\\) is no longer stored"):
             enrolments.transaction(enrolment)
+
+
+def test_an_enrolment_attempt_whose_record_vanished_before_it_ended_is_given_back(config, monkeypatch):
+    # It was marked "lost", as a deleted print is, and so used up the subject's attempt.
+    service = build_service(config)
+    enrolments = EnrolmentService(service)
+    enrolment = enrolments.create(subject="enrol-79", fingers=[2], attempts=1)["id"]
+    capture = enrolments.submit_attempt(enrolment)["id"]
+    real_job = service.job
+
+    def vanished(capture_id):
+        if capture_id == capture:
+            raise NotFound(f"no capture {capture_id}")
+        return real_job(capture_id)
+
+    monkeypatch.setattr(service, "job", vanished)
+    finger = enrolments.get(enrolment)["fingers"][0]
+    attempt = finger["captures"][0]
+    assert (attempt["state"], attempt["reasons"][0]["code"]) == ("failed", "capture_lost")
+    assert (finger["status"], finger["attempts_used"], finger["attempts_left"]) == ("pending", 0, 1)

@@ -277,9 +277,10 @@ def run_sphere(args: argparse.Namespace, config_loader) -> int:
         )
         for name, frames, ambient, short, height in captures
     ]
-    # A distant-light model needs only directions; its simulated LEDs, infinitely far, send
-    # parallel rays that fix no point.
-    triangulating = len(placements) >= 2 and config.rig.light_model == "near"
+    # Real LEDs are at a finite distance, whichever model the pipeline uses; only the
+    # simulator's distant LEDs, infinitely far, send parallel rays that fix no point.
+    infinitely_far = args.simulate and config.rig.light_model == "distant"
+    triangulating = len(placements) >= 2 and not infinitely_far
     positions = triangulate.led_positions(placements) if triangulating else {}
     leds_found = {}
     for k, number in enumerate(led_numbers):

@@ -59,15 +59,19 @@ def uvicorn_config(app, config: AppConfig, host: str, port: int) -> uvicorn.Conf
     )
 
 
-def _answers(path: Path) -> bool:
-    """Whether a process listens on the unix socket at ``path`` (a stale one refuses)."""
+def _in_use(path: Path) -> str | None:
+    """Why the unix socket at ``path`` must not be taken over, or None when it is stale
+    (nothing listens: the connection is refused). A socket that does not answer in time,
+    or that this user may not connect to, may well be another daemon's."""
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
         probe.settimeout(1.0)
         try:
             probe.connect(str(path))
-        except OSError:
-            return False
-    return True
+        except (ConnectionRefusedError, FileNotFoundError):
+            return None
+        except OSError as exc:
+            return f"it cannot be checked ({exc.strerror or 'no answer in time'})"
+    return "it is served by another process"
 
 
 def listening_socket(config: AppConfig, host: str, port: int) -> socket.socket:
@@ -78,9 +82,10 @@ def listening_socket(config: AppConfig, host: str, port: int) -> socket.socket:
         path = Path(config.api.unix_socket)
         check_writable_folder(path.parent, what="api.unix_socket", error=ConfigError)
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        if path.is_socket() and _answers(path):
+        in_use = _in_use(path) if path.is_socket() else None
+        if in_use is not None:
             sock.close()
-            raise ConfigError(f"api.unix_socket {path} is served by another process: stop it, "
+            raise ConfigError(f"api.unix_socket {path} is not free: {in_use}; stop the process serving it, "
                               "or give this daemon a socket of its own")
         try:
             if path.is_socket():

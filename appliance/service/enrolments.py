@@ -42,11 +42,12 @@ def _outcome(job: dict[str, Any]) -> dict[str, Any]:
 
 
 # Failures that say nothing of the finger's presentation: the appliance lost the attempt
-# (a restart, a crashed or failing pipeline, a full or missing store, a late queue) or its
-# rig failed (any hardware problem, an LED that did not light or lit out of step).
+# (a restart, a crashed or failing pipeline, a full or missing store, a late queue, a
+# capture whose record vanished before it ended) or its rig failed (any hardware problem,
+# ``is_hardware_problem``, an LED that did not light or lit out of step).
 APPLIANCE_FAILURES = frozenset({
     "interrupted_by_restart", "pipeline_crashed", "internal_error", "storage_full", "storage_unavailable",
-    "queue_timeout", "calibration_unusable", "hardware_thread_dead", "frame_not_lit", "frame_from_wrong_led",
+    "queue_timeout", "calibration_unusable", "capture_lost", "frame_not_lit", "frame_from_wrong_led",
 })
 
 
@@ -127,8 +128,10 @@ class EnrolmentService:
             try:
                 job = self.captures.job(attempt["capture"])
             except NotFound:
-                attempt.update(state="lost", verdict="retry", nfiq2=None,
-                               reasons=[{"code": "capture_lost", "detail": "the capture is no longer stored"}])
+                # A print that was made and is gone is "lost" (it counts); an attempt whose
+                # record vanished before it ended failed through no fault of the finger.
+                attempt.update(state="lost" if attempt["state"] == "succeeded" else "failed", verdict="retry",
+                               nfiq2=None, reasons=[{"code": "capture_lost", "detail": "the capture is no longer stored"}])
                 changed = True
                 continue
             if attempt["state"] in FINAL_STATES:

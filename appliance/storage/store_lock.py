@@ -15,14 +15,19 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from appliance.errors import ConfigError
+from appliance.storage.atomic import storage_error
 
 
 @contextlib.contextmanager
 def exclusive_store(folder: Path) -> Iterator[None]:
-    """Hold ``folder`` (made if missing) for this process; ``ConfigError`` if another holds it."""
+    """Hold ``folder`` (made if missing) for this process; ``ConfigError`` if another holds
+    it, ``StorageFull`` or ``StorageUnavailable`` if it cannot be made or opened."""
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    descriptor = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        descriptor = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    except OSError as exc:
+        raise storage_error(exc, folder.parent, f"the store's folder {folder.name}") from None
     try:
         try:
             fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
