@@ -56,6 +56,9 @@ def test_etag_gives_304(service, finished_capture):
     frames = f"/v1/captures/{finished_capture['id']}/frames"
     assert service.get(frames + "/40", headers={"If-None-Match": "*"}).status_code == 404
     assert service.get(frames + "/1", headers={"If-None-Match": "*"}).status_code == 304
+    # A tag of the exact form is no frame either: it was 304 for one the capture lacks.
+    crafted = f'"{finished_capture["id"]}.frame40.png"'
+    assert service.get(frames + "/40", headers={"If-None-Match": crafted}).status_code == 404
 
 
 def test_depth_as_ply_point_cloud(service, finished_capture):

@@ -42,3 +42,15 @@ def test_head_of_an_endless_stream_answers_at_once(service):
     assert response.status_code == 200 and response.content == b""
     assert response.headers["content-type"].startswith("text/event-stream")
     assert service.get("/healthz", timeout=10).status_code == 200  # the connection is free again
+
+
+@pytest.mark.parametrize("range_header", ["bytes=zzz", "bytes=999999999-", "bytes=0-9"])
+def test_the_page_assets_ignore_a_range_rather_than_answer_text_plain(service, range_header):
+    # Starlette answered a malformed or unsatisfiable Range with a text/plain 400 or 416,
+    # the only errors of the API that were not problem+json.
+    whole = service.get("/static/kiosk.css")
+    ranged = service.get("/static/kiosk.css", headers={"Range": range_header})
+    assert ranged.status_code == whole.status_code == 200
+    assert ranged.content == whole.content and ranged.headers["accept-ranges"] == "none"
+    missing = service.get("/static/nothing.css", headers={"Range": range_header})
+    assert missing.status_code == 404 and missing.headers["content-type"] == "application/problem+json"

@@ -151,14 +151,15 @@ def get_frame(
     format: Annotated[Literal["png", "npy", "tiff"], Query(description="File format")] = "png",
 ) -> Response:
     service = stored_capture(request, capture_id)
+    # Looked up before the tag is compared: a tag, even an exact one, is no frame the capture lacks.
+    meta = json.loads(service.store.read_bytes(capture_id, "capture/capture.json"))
+    images = {0: meta.get("ambient")} | {entry.get("led"): entry["image"] for entry in meta["leds"]}
+    image = images.get(n)
+    if image is None:
+        present = sorted(k for k, name in images.items() if name is not None)
+        raise NotFound(f"capture {capture_id} has no frame {n}; it has {present}")
 
     def build():
-        meta = json.loads(service.store.read_bytes(capture_id, "capture/capture.json"))
-        images = {0: meta.get("ambient")} | {entry.get("led"): entry["image"] for entry in meta["leds"]}
-        image = images.get(n)
-        if image is None:
-            present = sorted(k for k, name in images.items() if name is not None)
-            raise NotFound(f"capture {capture_id} has no frame {n}; it has {present}")
         data = service.store.read_bytes(capture_id, f"capture/{image}")
         if format == "png":
             return data, formats.MEDIA_TYPES["png"], {}
