@@ -124,6 +124,28 @@ def test_an_install_that_cannot_place_its_link_keeps_the_calibration_in_use(tmp_
     assert list(store.versions.iterdir()) == [] and not list(tmp_path.glob(".calibration-link-*"))
 
 
+def test_an_install_whose_rollback_fails_too_keeps_the_new_version_for_the_next_start(tmp_path, monkeypatch):
+    # The link cannot be placed and the calibrate folder cannot be put back: the new version
+    # was removed all the same, and the next start removed the folder set aside: none left.
+    write_calibrate_folder(tmp_path)
+    store = CalibrationStore(tmp_path)
+
+    def failing_onto_the_link(real):
+        def move(source, target, **options):
+            if str(target) == str(store.link):
+                raise OSError(errno.EIO, "Input/output error")
+            return real(source, target, **options)
+        return move
+
+    for name in ("rename", "replace"):
+        monkeypatch.setattr(calibration_module.os, name, failing_onto_the_link(getattr(calibration_module.os, name)))
+    with pytest.raises(StorageUnavailable):
+        store.install(document(0.064), {"gain_led1": np.ones(SHAPE, np.float32)})
+    monkeypatch.undo()
+    restarted = CalibrationStore(tmp_path)
+    assert restarted.current()["document"]["pixel_pitch_mm"] == 0.064
+
+
 # Cut before its first change, the removal did not happen; cut after it, the removal is done.
 @pytest.mark.parametrize("step, removed", [("os.rename", False), ("os.unlink", True), ("shutil.rmtree", True)])
 def test_a_removal_cut_at_any_step_is_done_or_not_begun(tmp_path, monkeypatch, step, removed):

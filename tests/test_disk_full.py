@@ -52,14 +52,18 @@ def test_a_full_store_is_no_configuration_error(tmp_path, monkeypatch, code, ref
         atomic.check_writable_folder(tmp_path, what="store.path", error=ConfigError)
 
 
-def test_a_store_folder_that_a_full_disk_cannot_hold_stops_serve_with_one_line(write_config, tmpfs):
+@pytest.mark.parametrize("store_exists, folder", [(False, "the store's folder"), (True, "the calibrations folder")])
+def test_a_store_folder_that_a_full_disk_cannot_hold_stops_serve_with_one_line(write_config, tmpfs, store_exists,
+                                                                               folder):
     # The start-up probe lets a full disk pass (the daemon answers 507 once running), but
-    # the store lock's mkdir then raised ENOSPC: a traceback and exit 1.
-    full = tmpfs(1, inodes=2)  # its root and one file: no room for another file or folder
+    # the store lock's mkdir, then the calibration store's, raised ENOSPC: a traceback.
+    full = tmpfs(1, inodes=3 if store_exists else 2)  # no room for another file or folder
     (full / "filler").touch()
+    if store_exists:
+        (full / "store").mkdir()
     path = write_config({"store": {"path": str(full / "store")}})
     done = subprocess.run([sys.executable, "-m", "appliance", "--config", str(path), "serve"],
                           capture_output=True, text=True, timeout=60, env=subprocess_env())
     assert done.returncode == 1, done.stderr
-    assert "no space left to store the store's folder store" in done.stderr
+    assert f"no space left to make {folder}" in done.stderr
     assert "Traceback" not in done.stderr

@@ -84,7 +84,8 @@ def conditional(request: Request, etag: str, build) -> Response:
 
     The tag is made from the request alone, and a capture never changes: a client holding
     the exact tag had it from a 200, and is answered without building (a template would
-    cost MINDTCT again). ``If-None-Match: *`` claims no tag, so only building tells a frame
+    cost MINDTCT again); a caller that can tell cheaply whether the file exists (a frame)
+    does so before. ``If-None-Match: *`` claims no tag, so only building tells an artifact
     the capture lacks (404) or a print without minutiae (422) from one that exists."""
     wanted = request.headers.get("if-none-match", "").strip()
     if wanted != "*" and _matches(request, etag):

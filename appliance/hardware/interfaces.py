@@ -80,8 +80,14 @@ class LedController(abc.ABC):
 
     def link_problem(self) -> ApplianceError | None:
         """What keeps the controller from working that it knows without any I/O (a link it
-        lost and is reconnecting), else None: asked while the rig is idle."""
+        lost and is reconnecting), else None: asked while the rig is idle, which holds its
+        jobs back for ``LINK_GRACE_S`` before it takes this for a fault."""
         return None
+
+    def generation(self) -> int:
+        """A number that changes whenever the controller may have lost the levels it was
+        set to (a reconnection, a reboot): whoever keeps LEDs lit must set them again."""
+        return 0
 
     def __enter__(self) -> "LedController":
         self.open()

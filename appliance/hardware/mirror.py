@@ -68,6 +68,9 @@ class MirroringLedController(LedController):
     def link_problem(self) -> ApplianceError | None:
         return self.inner.link_problem()
 
+    def generation(self) -> int:
+        return self.inner.generation()
+
     def _mirror_off_on_error(self, method, *args):
         try:
             return method(*args)

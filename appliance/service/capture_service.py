@@ -17,6 +17,8 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
+from firmware_protocol.constants import WATCHDOG_TIMEOUT_MS
+
 from appliance import __version__
 from appliance.capture.led_selection import select_leds
 from appliance.capture.sequencer import run_capture
@@ -49,6 +51,7 @@ from appliance.service.jobs import FINAL_STATES, CaptureRequest, Job, JobStage, 
 from appliance.service.metrics import Counter, Gauge, Histogram, Registry, numeric_items
 from appliance.service.pipeline_worker import PipelineWorker
 from appliance.service.preview import PreviewLoop
+from appliance.service.reopen import ReopenSchedule
 from appliance.storage.calibration import CalibrationStore
 from appliance.storage.capture_folder import write_capture_folder
 from appliance.storage.store import CaptureStore, Retention, check_capture_id, new_capture_id
@@ -63,11 +66,10 @@ DELETED_REMEMBERED = 256
 DEFAULT_JOB_S = 5.0
 # How often the idle hardware thread looks for a job or a preview client, seconds.
 IDLE_POLL_S = 0.2
-# Devices that failed are opened again after 1 s, then 2, 4 and at most 10 s, until they
-# have stayed open this long.
-FIRST_RETRY_S = 1.0
-LONGEST_RETRY_S = 10.0
-STEADY_AFTER_OPEN_S = 30.0
+# How long the idle rig waits, taking no job, for the link's keeper to reconnect a lost
+# controller before that is a fault: by then the firmware's watchdog has switched the
+# LEDs off, and a glitch on the line has been reconnected.
+LINK_GRACE_S = WATCHDOG_TIMEOUT_MS / 1000
 
 
 # What SIGHUP may change in a running daemon: the devices, the bind address, the store's
@@ -125,7 +127,7 @@ class CaptureService:
         self.events = EventBus()
         self.preview = PreviewLoop(config, self.events)
         self.fault: dict[str, Any] | None = None
-        self._retrying_after: str | None = None  # the kind of fault the open retries last logged
+        self._reopen = ReopenSchedule()
         self._rig_state = "starting"
         self.current: Job | None = None
         self.last_capture_timings_s: dict[str, float] = {}
@@ -274,15 +276,15 @@ class CaptureService:
                 self._enter_fault(exc)
             # Logged once per kind of fault: the OS words one vanished port differently from retry
             # to retry ("No such file", "Resource temporarily unavailable").
-            repeated = self._retrying_after == exc.problem_type
-            self._retrying_after = exc.problem_type
+            repeated = self._reopen.failed(exc.problem_type, while_open=False)
             log.log(logging.DEBUG if repeated else logging.ERROR, "rig fault: %s; retrying", exc.detail)
             return False
         finally:
             self.probed.set()
+        repeated = self._reopen.opened()
         if self.fault is not None:
-            log.info("rig recovered from %s", self.fault["type"])
-        self.fault = self._retrying_after = None
+            log.log(logging.DEBUG if repeated else logging.INFO, "rig recovered from %s", self.fault["type"])
+        self.fault = None
         self.rig_state = "idle"
         return True
 
@@ -326,35 +328,30 @@ class CaptureService:
 
     def _run(self) -> None:
         self.pipeline.start()
-        retry_s, next_open_s, opened_s = FIRST_RETRY_S, 0.0, time.monotonic()
+        link_lost_s: float | None = None
         while not self._stopping.is_set():
             self.heartbeat_s = time.monotonic()
             self._expire_waiting()
             if self.rig_state != "idle":
-                if time.monotonic() < next_open_s:
+                if not self._reopen.due():
                     self._stopping.wait(0.25)  # short steps: waiting jobs reach their deadline on time
                     continue
                 if not self._open_hardware():
-                    next_open_s = time.monotonic() + retry_s
-                    retry_s = min(retry_s * 2, LONGEST_RETRY_S)
                     continue
-                opened_s = time.monotonic()
-            # The back-off ends once the rig has stayed up: a controller that opens and
-            # drops again at once is retried ever less often, and logged once.
-            if time.monotonic() - opened_s >= STEADY_AFTER_OPEN_S:
-                retry_s = FIRST_RETRY_S
             self._retention_due()
             self._refresh_calibration_state()
-            # A controller whose link went down while the rig idles is a fault now, in
-            # /healthz and status, not when the next capture fails on it.
+            # A controller whose link stays down while the rig idles is a fault, in /healthz
+            # and status, within LINK_GRACE_S, not when the next capture fails on it.
             lost = self.leds.link_problem()
-            if lost is not None:
-                backing_off = retry_s > FIRST_RETRY_S
-                log.log(logging.DEBUG if backing_off else logging.ERROR, "rig fault: %s; retrying", lost.detail)
-                self._retrying_after = lost.problem_type
+            if lost is None:
+                link_lost_s = None
+            else:
+                link_lost_s = link_lost_s or time.monotonic()
+                if time.monotonic() - link_lost_s <= LINK_GRACE_S:
+                    self._stopping.wait(IDLE_POLL_S)  # jobs wait for the reconnection
+                    continue
+                link_lost_s = None
                 self._hardware_failed(lost)
-                next_open_s = time.monotonic() + retry_s
-                retry_s = min(retry_s * 2, LONGEST_RETRY_S)
                 continue
             try:
                 job = self._queue.get(timeout=self.preview.wait_s() if self.preview.wanted else IDLE_POLL_S)
@@ -412,9 +409,12 @@ class CaptureService:
         return self.preview.wait_s() if self.preview.wanted else IDLE_POLL_S
 
     def _hardware_failed(self, exc: ApplianceError) -> None:
+        """Close the devices after ``exc``, to be opened again as ``ReopenSchedule`` says."""
         self._close_hardware()
         self.preview.released()
         self._enter_fault(exc)
+        repeated = self._reopen.failed(exc.problem_type, while_open=True)
+        log.log(logging.DEBUG if repeated else logging.ERROR, "rig fault: %s; retrying", exc.detail)
 
     # -- calibration ----------------------------------------------------------
     def install_calibration(self, document: Any, gain_maps: dict[str, Any]) -> dict[str, Any]:

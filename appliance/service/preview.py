@@ -83,6 +83,7 @@ class PreviewLoop:
         self.frame: PreviewFrame | None = None
         self.placement: Placement | None = None
         self.lit = False  # the LEDs are at the preview level
+        self._lit_generation = 0  # the controller's generation when they were lit
         self._lit_ack_s = 0.0
         self._next_frame_s = 0.0
         self._sequence = 0
@@ -110,7 +111,9 @@ class PreviewLoop:
         preview, capture = self.config.preview, self.config.capture
         started = time.monotonic()
         self._next_frame_s = started + 1.0 / preview.frame_rate_hz
-        if not self.lit:
+        # A controller that reconnected or rebooted since has its LEDs off.
+        if not self.lit or leds.generation() != self._lit_generation:
+            self._lit_generation = leds.generation()
             for led in range(1, leds.led_count + 1):
                 self._lit_ack_s = leds.set_led(led, preview.led_level)
             self.lit = True

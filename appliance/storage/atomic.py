@@ -157,10 +157,13 @@ def write_file_atomically(path: Path, data: bytes) -> None:
         raise error from exc
 
 
-def storage_error(exc: OSError, folder: Path, name: str) -> StorageFull | StorageUnavailable:
-    """What a failed write of ``name`` into ``folder`` tells a client: a full disk, or a
-    store that cannot be written (read-only, no permission, gone), with the OS's reason.
-    Called before the write's leftovers are removed (see ``_out_of_space``)."""
+def storage_error(
+    exc: OSError, folder: Path, name: str, *, doing: str = "store"
+) -> StorageFull | StorageUnavailable:
+    """What a failed write of ``name`` into ``folder`` (``doing`` it: store, make, remove)
+    tells a client: a full disk, or a store that cannot be written (read-only, no
+    permission, gone), with the OS's reason. Called before the write's leftovers are
+    removed (see ``_out_of_space``)."""
     if _out_of_space(exc, folder):
-        return StorageFull(f"no space left to store {name}")
-    return StorageUnavailable(f"cannot store {name} in {folder}: {exc.strerror or exc}")
+        return StorageFull(f"no space left to {doing} {name}")
+    return StorageUnavailable(f"cannot {doing} {name} in {folder}: {exc.strerror or exc}")

@@ -80,7 +80,10 @@ class CalibrationStore:
     def __init__(self, state_dir: Path) -> None:
         self.link = Path(state_dir) / "calibration"
         self.versions = Path(state_dir) / "calibrations"
-        self.versions.mkdir(parents=True, exist_ok=True)
+        try:
+            self.versions.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise storage_error(exc, self.versions.parent, "the calibrations folder", doing="make") from exc
         self._remove_unused()
         self._installed = self._read_installed()  # cached: status reads it on the event loop
 
@@ -191,12 +194,17 @@ class CalibrationStore:
             return previous
         except OSError as exc:
             error = storage_error(exc, self.link.parent, "the calibration")
-            with contextlib.suppress(OSError):
-                if temporary_link is not None:
+            if temporary_link is not None:
+                with contextlib.suppress(OSError):
                     temporary_link.unlink(missing_ok=True)
+            try:
                 if aside is not None:  # put ``appliance calibrate``'s folder back where it was
                     os.rename(aside, self.link)
-            shutil.rmtree(self.versions / version, ignore_errors=True)
+            except OSError:
+                # Neither is in place: the new version stays, for the next start to install.
+                log.error("the calibration folder moved aside to %s could not be put back", aside)
+            else:
+                shutil.rmtree(self.versions / version, ignore_errors=True)
             raise error from exc
 
     def remove(self) -> None:
@@ -204,15 +212,18 @@ class CalibrationStore:
 
         The version is marked replaced before the link goes, so that an interruption at
         any step leaves no calibration rather than bring this one back at the next start."""
-        previous, _ = self._previous_version()
-        if previous is None:
-            raise NotFound("no calibration is installed")
-        if self.link.is_symlink():
-            marked = previous.with_name(REPLACED_PREFIX + previous.name)
-            if previous.exists():
-                os.rename(previous, marked)
-            self.link.unlink()
-            previous = marked
+        try:
+            previous, _ = self._previous_version()
+            if previous is None:
+                raise NotFound("no calibration is installed")
+            if self.link.is_symlink():
+                marked = previous.with_name(REPLACED_PREFIX + previous.name)
+                if previous.exists():
+                    os.rename(previous, marked)
+                self.link.unlink()
+                previous = marked
+        except OSError as exc:
+            raise storage_error(exc, self.link.parent, "the calibration", doing="remove") from exc
         shutil.rmtree(previous, ignore_errors=True)
         self._installed = None
 

@@ -27,7 +27,7 @@ def exclusive_store(folder: Path) -> Iterator[None]:
         folder.mkdir(parents=True, exist_ok=True)
         descriptor = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
     except OSError as exc:
-        raise storage_error(exc, folder.parent, f"the store's folder {folder.name}") from None
+        raise storage_error(exc, folder.parent, "the store's folder", doing="make") from None
     try:
         try:
             fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -7,11 +7,9 @@ first, 16-bit levels), and switches everything off on every error path.
 from __future__ import annotations
 
 import logging
-import time
 from typing import Any
 
 from firmware_protocol import LEVEL_FULL, AllOff, Capability, GetStatus, SetLed, Status
-from firmware_protocol.constants import WATCHDOG_TIMEOUT_MS
 from firmware_protocol.messages import Request
 
 from appliance.errors import ControllerUnavailable, HardwareError
@@ -20,10 +18,6 @@ from appliance.hardware.protocol_leds.link import ControllerLink, LinkSettings, 
 from appliance.hardware.protocol_leds.transport import Transport
 
 log = logging.getLogger(__name__)
-
-# How long the link may stay down before the idle rig is in fault: the keeper's first
-# reconnections come sooner, and the firmware's watchdog has switched the LEDs off by then.
-LINK_GRACE_S = WATCHDOG_TIMEOUT_MS / 1000
 
 
 class ProtocolLedController(LedController):
@@ -119,14 +113,14 @@ class ProtocolLedController(LedController):
         return described
 
     def link_problem(self) -> ControllerUnavailable | None:
-        """A fault once the link has stayed down longer than ``LINK_GRACE_S``: one that the
-        keeper reconnects sooner (a glitch on the line) is none."""
-        down_since_s = self.link.down_since_s
-        if (self.link.state not in (LinkState.DOWN, LinkState.RECONNECTING) or down_since_s is None
-                or time.monotonic() - down_since_s <= LINK_GRACE_S):
+        if self.link.state not in (LinkState.DOWN, LinkState.RECONNECTING):
             return None
         return ControllerUnavailable(f"the LED controller on {self.link.transport.description} stopped answering "
                                      f"({self.link.last_error or 'link lost'})")
+
+    def generation(self) -> int:
+        reconnects, reboots = self._session()
+        return reconnects + reboots
 
     def status(self) -> dict[str, Any]:
         levels = self._levels

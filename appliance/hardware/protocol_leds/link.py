@@ -90,7 +90,6 @@ class ControllerLink:
         self.state = LinkState.CLOSED
         self.info: Info | None = None
         self.last_error: str | None = None
-        self.down_since_s: float | None = None  # monotonic instant the link was lost; None while up
         self.counters = LinkCounters()
         self._decoder = StreamDecoder()
         # A random start makes it unlikely that a new host process's first requests repeat,
@@ -186,7 +185,6 @@ class ControllerLink:
         self._decoder.reset()
         self._handshake()
         self.state = LinkState.UP
-        self.down_since_s = None
 
     def _handshake(self) -> None:
         ack, _ = self._exchange(GetInfo(PROTOCOL_MAJOR, PROTOCOL_MINOR))
@@ -265,8 +263,6 @@ class ControllerLink:
         if self.state is LinkState.UP:
             log.warning("LED controller link down: %s", reason)
             self._blind_all_off()
-        if self.down_since_s is None:
-            self.down_since_s = time.monotonic()
         self.state = LinkState.DOWN
         self.last_error = reason
         self.transport.close()
