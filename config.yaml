@@ -11,6 +11,8 @@ api:
   keys_file: api-keys.json # hashed API keys, managed with `appliance keys`; none means loopback only
   max_body_bytes: 67108864 # largest upload (a calibration with gain maps, a reference print); other bodies 64 KiB
   max_event_clients: 256   # GET /v1/events clients at once; more get 429
+  download_slots: 4        # file downloads built (in memory) and sent at once; the others wait
+  download_wait_s: 30      # ... this long, then get 503 downloads_busy with Retry-After
   session_hours: 12        # a browser login (HttpOnly cookie) lasts this long, and ends with the daemon
 
 store:

@@ -88,6 +88,13 @@ class ApiConfig(Section):
     max_event_clients: int = Field(
         256, ge=1, le=10_000, description="Clients of GET /v1/events at once; more are refused with 429."
     )
+    download_slots: int = Field(
+        4, ge=1, le=32, description="File downloads (a capture's zip, frames, artifacts, prints, WS-BD payloads) "
+        "built and sent at once; each is held in memory whole. Others wait."
+    )
+    download_wait_s: float = Field(
+        30.0, gt=0, le=600, description="A download waits this long for a slot, then gets 503 with Retry-After."
+    )
 
 
 class StoreConfig(Section):

@@ -207,6 +207,14 @@ class QueueFull(ApplianceError):
     status = 429
 
 
+class DownloadsBusy(ApplianceError):
+    """Every download slot stayed taken while this one waited; ``retry_after_s`` says when to ask again."""
+
+    problem_type = "downloads_busy"
+    title = "Too many downloads at once"
+    status = 503
+
+
 class Cancelled(ApplianceError):
     problem_type = "cancelled"
     title = "Capture cancelled"

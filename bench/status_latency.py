@@ -2,7 +2,9 @@
 real daemon on loopback (with an API key), in five phases: idle; while 20 other clients
 poll status as fast as they can; with the operator page open (its MJPEG preview and its
 event stream followed); with the page open while captures run back to back; and
-``/healthz`` while clients without a key POST 60 MB bodies.
+``/healthz`` while clients without a key POST 60 MB bodies; and ``/v1/status`` while three
+times as many clients download a capture's zip again and again (with the daemon's peak
+resident memory: every download is built whole in memory).
 
 The figure is that of a probe: one client in a process of its own that sends a request,
 waits for the answer, sleeps ``--interval-ms`` and goes again, as a page polling status
@@ -42,7 +44,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from appliance.service.keys import KeyFile  # noqa: E402
-from tests.service_process import MjpegReader, running_daemon  # noqa: E402
+from tests.service_process import MjpegReader, running_daemon, wait_for_job  # noqa: E402
 
 FLOOD_BODY_BYTES = 60 * 1024 * 1024
 
@@ -182,6 +184,40 @@ def flood(base: str, senders: int, stop: multiprocessing.synchronize.Event, repo
     report.put("POSTs: " + ", ".join(f"{count} x {answer}" for answer, count in sorted(counts.items())))
 
 
+def resident_mb(pid: int) -> float:
+    """Resident memory of process ``pid`` now, MB (Linux ``/proc``)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return 0.0
+
+
+def zip_downloads(base: str, headers: dict[str, str], clients: int, url: str, pid: int,
+                  stop: multiprocessing.synchronize.Event, report: multiprocessing.Queue) -> None:
+    """``clients`` clients each downloading a capture's zip again and again; reports the
+    daemon's resident memory at its largest meanwhile (sampled every 50 ms)."""
+    counts: dict[int, int] = {}
+    lock = threading.Lock()
+    peak_mb = resident_mb(pid)
+
+    def downloader() -> None:
+        with httpx.Client(base_url=base, headers=headers, timeout=120) as client:
+            while not stop.is_set():
+                status = client.get(url).status_code
+                with lock:
+                    counts[status] = counts.get(status, 0) + 1
+
+    threads = [threading.Thread(target=downloader) for _ in range(clients)]
+    for thread in threads:
+        thread.start()
+    while not stop.wait(0.05):
+        peak_mb = max(peak_mb, resident_mb(pid))
+    for thread in threads:
+        thread.join()
+    report.put("zips: " + ", ".join(f"{count} x {status}" for status, count in sorted(counts.items()))
+               + f"; daemon peak {peak_mb:.0f} MB")
+
+
 class Phase:
     """The probe's figures over the runs of one phase."""
 
@@ -245,9 +281,14 @@ def main(argv: list[str] | None = None) -> int:
         keyed = {"X-API-Key": key}
         phases = {name: Phase(name) for name in (
             "idle: /v1/status", "idle: /healthz", f"{args.clients} pollers: /v1/status",
-            "page open: /v1/status", "page open, captures: /v1/status", "keyless 60 MB POSTs: /healthz")}
+            "page open: /v1/status", "page open, captures: /v1/status", "keyless 60 MB POSTs: /healthz",
+            f"{3 * args.clients} zip downloads: /v1/status")}
         with running_daemon(config_path, port=args.port) as daemon:
             pid, base = daemon.process.pid, daemon.base
+            with httpx.Client(base_url=base, headers=keyed, timeout=120) as client:
+                capture = wait_for_job(client, client.post("/v1/captures").headers["location"], timeout_s=120)
+            zip_url = f"/v1/captures/{capture['id']}/capture.zip"
+            idle_mb = resident_mb(pid)
             for _ in range(args.runs):
                 run = (pid, base)
                 measure(phases["idle: /v1/status"], *run, "/v1/status", keyed, args.seconds, interval_s)
@@ -260,10 +301,13 @@ def main(argv: list[str] | None = None) -> int:
                         interval_s, Load(operator_page, base, keyed), Load(back_to_back_captures, base, keyed))
                 measure(phases["keyless 60 MB POSTs: /healthz"], *run, "/healthz", {}, args.seconds, interval_s,
                         Load(flood, base, args.clients))
+                measure(phases[f"{3 * args.clients} zip downloads: /v1/status"], *run, "/v1/status", keyed,
+                        args.seconds, interval_s, Load(zip_downloads, base, keyed, 3 * args.clients, zip_url, pid))
     print(f"one probe client, a request every {args.interval_ms:g} ms after the last answer; {args.runs} runs of "
           f"{args.seconds:g} s per phase, medians over runs; load average {os.getloadavg()[0]:.1f} on "
           f"{os.cpu_count()} cores")
-    print("ratio: p99 over the idle p99 of the same route; daemon CPU: CPU seconds of the daemon per second")
+    print("ratio: p99 over the idle p99 of the same route; daemon CPU: CPU seconds of the daemon per second; "
+          f"daemon resident after its first capture: {idle_mb:.0f} MB")
     print(f"{'phase':<34} {'req/s':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'ratio':>6} {'daemon':>6}  load")
     for name, phase in phases.items():
         print(phase.row(phases["idle: /healthz" if name.endswith("/healthz") else "idle: /v1/status"]))

@@ -6,6 +6,7 @@ import asyncio
 import re
 
 from fastapi import Depends, FastAPI
+from starlette.types import Receive, Scope, Send
 
 from appliance import __version__
 from appliance.api import (
@@ -13,12 +14,13 @@ from appliance.api import (
     preview_routes, service_routes, session_routes,
 )
 from appliance.api.auth import Authenticate, Authenticator
-from appliance.api.middleware import BodyLimit, HeadAsGet, RequestLog, SameOrigin
-from appliance.api.problems import install_problem_handlers
+from appliance.api.middleware import BodyLimit, DownloadSlots, HeadAsGet, RequestLog, SameOrigin
+from appliance.api.problems import install_problem_handlers, refuse
 from appliance.api.routes import include_router
 from appliance.api.schemas import problems
 from appliance.api.strict_query import refuse_unknown_query_parameters
 from appliance.api.wsbd import routes as wsbd_routes
+from appliance.errors import ApplianceError
 from appliance.service.capture_service import CaptureService
 from appliance.service.enrolments import EnrolmentService
 
@@ -26,6 +28,12 @@ from appliance.service.enrolments import EnrolmentService
 # The routes whose bodies are files (a calibration with gain maps, a reference print or
 # template to verify against): only these take bodies up to api.max_body_bytes.
 FILE_ROUTES = re.compile(r"/v1/calibration|/v1/captures/[^/]+/verify")
+
+
+def download_routes(wsbd_prefix: str) -> re.Pattern[str]:
+    """The GET routes that send a file built in memory: a capture's zip, frames, artifacts,
+    prints and templates, an enrolment's transaction, WS-BD's downloads."""
+    return re.compile(rf"/v1/captures/[^/]+/.+|/v1/enrolments/[^/]+/transaction\.an2|{re.escape(wsbd_prefix)}/download/.+")
 
 
 def document_rig(app: FastAPI, *, led_count: int, supports_exposure: bool) -> None:
@@ -75,7 +83,15 @@ def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI
     app.mount("/static", page_routes.static_files(), name="static")
     wsbd_routes.install(app, service)
     document_rig(app, led_count=service.config.rig.leds.count, supports_exposure=service.camera.supports_exposure)
-    app.add_middleware(BodyLimit, max_bytes=service.config.api.max_body_bytes, file_routes=FILE_ROUTES)
+    api, wsbd_prefix = service.config.api, service.config.wsbd.prefix
+
+    async def downloads_busy(exc: ApplianceError, scope: Scope, receive: Receive, send: Send) -> None:
+        answer = wsbd_routes.answer_busy if scope["path"].startswith(f"{wsbd_prefix}/") else refuse
+        await answer(exc, scope, receive, send)
+
+    app.add_middleware(DownloadSlots, paths=download_routes(wsbd_prefix), slots=api.download_slots,
+                       wait_s=api.download_wait_s, busy=downloads_busy)  # innermost: no key, no slot
+    app.add_middleware(BodyLimit, max_bytes=api.max_body_bytes, file_routes=FILE_ROUTES)
     app.add_middleware(Authenticate)  # outside the body limit: no key, no word about bodies
     app.add_middleware(SameOrigin)
     app.add_middleware(HeadAsGet)

@@ -35,6 +35,12 @@ def _answer(request: Request, result: Result) -> Response:
     return Response(render(result, facade.settings.namespace), media_type=_media_type(request))
 
 
+async def answer_busy(exc: ApplianceError, scope: Scope, receive: Receive, send: Send) -> None:
+    """A download that found no free download slot (``DownloadSlots``): WS-BD's own word
+    for "ask again later" is ``preparingDownload``."""
+    await _answer(Request(scope), Result(Status.PREPARING_DOWNLOAD, message=exc.detail))(scope, receive, send)
+
+
 def _refusal(request: Request, role: Role) -> Result | None:
     """A failure result if the request's API key may not act as ``role``, else None."""
     try:
