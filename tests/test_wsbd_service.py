@@ -337,6 +337,14 @@ def test_statuses_of_requests_out_of_order(rig):
                        headers={"Content-Type": "application/x-www-form-urlencoded"})
     assert form.status == "failure"
     assert client.call("GET", "/info", headers={"Accept": "text/xml"}).http.headers["content-type"].startswith("text/xml")
+    # A body over 64 KiB was a 413 problem+json, which no WS-BD client reads: by its length,
+    # and as a chunked body that grows past the limit.
+    padded = client.configuration(FINGER).replace(b"<configuration", b"<!--" + b" " * 70_000 + b"-->\n<configuration", 1)
+    too_large = client.call("POST", f"/configure/{session}", content=padded, headers={"Content-Type": "application/xml"})
+    chunked = client.call("POST", f"/configure/{session}", content=iter([padded[:40_000], padded[40_000:]]),
+                          headers={"Content-Type": "application/xml"})
+    for refused in (too_large, chunked):
+        assert refused.status == "failure" and "limited to 65536 bytes" in refused.message
     client.unregister(session)
 
 

@@ -85,13 +85,14 @@ def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI
     document_rig(app, led_count=service.config.rig.leds.count, supports_exposure=service.camera.supports_exposure)
     api, wsbd_prefix = service.config.api, service.config.wsbd.prefix
 
-    async def downloads_busy(exc: ApplianceError, scope: Scope, receive: Receive, send: Send) -> None:
-        answer = wsbd_routes.answer_busy if scope["path"].startswith(f"{wsbd_prefix}/") else refuse
+    async def refusal(exc: ApplianceError, scope: Scope, receive: Receive, send: Send) -> None:
+        """problem+json, but a WS-BD client is answered in WS-BD's terms."""
+        answer = wsbd_routes.answer_refusal if scope["path"].startswith(f"{wsbd_prefix}/") else refuse
         await answer(exc, scope, receive, send)
 
     app.add_middleware(DownloadSlots, paths=download_routes(wsbd_prefix), slots=api.download_slots,
-                       wait_s=api.download_wait_s, busy=downloads_busy)  # innermost: no key, no slot
-    app.add_middleware(BodyLimit, max_bytes=api.max_body_bytes, file_routes=FILE_ROUTES)
+                       wait_s=api.download_wait_s, busy=refusal)  # innermost: no key, no slot
+    app.add_middleware(BodyLimit, max_bytes=api.max_body_bytes, file_routes=FILE_ROUTES, answer=refusal)
     app.add_middleware(Authenticate)  # outside the body limit: no key, no word about bodies
     app.add_middleware(SameOrigin)
     app.add_middleware(HeadAsGet)

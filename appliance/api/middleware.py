@@ -31,12 +31,15 @@ FORM_BODY_BYTES = 64 * 1024
 class BodyLimit:
     """Refuses bodies over ``max_bytes`` on the routes whose path matches ``file_routes``
     (uploads of calibrations and reference prints), over ``FORM_BODY_BYTES`` (or
-    ``max_bytes`` if smaller) on any other, by Content-Length or while a chunked body streams."""
+    ``max_bytes`` if smaller) on any other, by Content-Length (answered by ``answer``) or
+    while a chunked body streams (an ``HTTPException`` 413 for the route to answer)."""
 
-    def __init__(self, app: ASGIApp, *, max_bytes: int, file_routes: re.Pattern[str]) -> None:
+    def __init__(self, app: ASGIApp, *, max_bytes: int, file_routes: re.Pattern[str],
+                 answer: Callable[[ApplianceError, Scope, Receive, Send], Awaitable[None]] = refuse) -> None:
         self.app = app
         self.max_bytes = max_bytes
         self.file_routes = file_routes
+        self.answer = answer
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -48,7 +51,7 @@ class BodyLimit:
         length = headers.get(b"content-length", b"")
         if length.isdigit() and int(length) > limit:
             # Refused by its declared length: see refuse() for how much of the body is still read.
-            await refuse(PayloadTooLarge(too_large), scope, receive, send)
+            await self.answer(PayloadTooLarge(too_large), scope, receive, send)
             return
         received = 0
 
@@ -71,7 +74,7 @@ class DownloadSlots:
     synchronous route on one of 40): sixty concurrent capture zips of a 1.3 MP capture took
     the daemon to 1.2 GB and every route waiting on those threads stalled. The others wait
     their turn here, holding no thread, and after ``wait_s`` are answered by ``busy``
-    (by default a 503 with Retry-After; WS-BD says it in its own words)."""
+    (by default a 503 with Retry-After)."""
 
     def __init__(self, app: ASGIApp, *, paths: re.Pattern[str], slots: int, wait_s: float,
                  busy: Callable[[ApplianceError, Scope, Receive, Send], Awaitable[None]] = refuse) -> None:

@@ -8,7 +8,7 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import Receive, Scope, Send
 
@@ -57,8 +57,10 @@ DRAIN_MAX_BYTES = 4 * 1024 * 1024
 DRAIN_MAX_SECONDS = 2.0
 
 
-async def refuse(exc: ApplianceError, scope: Scope, receive: Receive, send: Send) -> None:
-    """Answers a request refused before its body was read.
+async def refuse(exc: ApplianceError, scope: Scope, receive: Receive, send: Send, *,
+                 answer: Response | None = None) -> None:
+    """Answers a request refused before its body was read: ``exc`` as problem+json, or
+    ``answer`` (a WS-BD result, say) when given.
 
     A small body on its way is read and dropped first: a server that closes its socket with
     unread bytes in it makes the kernel reset the connection, and the client then loses the
@@ -66,7 +68,7 @@ async def refuse(exc: ApplianceError, scope: Scope, receive: Receive, send: Send
     ``DRAIN_MAX_SECONDS``, is not waited for: the connection closes after the answer rather
     than take in 60 MB from a client without a key only to discard them.
     """
-    response = problem_of(exc)
+    response = answer if answer is not None else problem_of(exc)
     if not await _body_drained(scope, receive):
         response.headers["Connection"] = "close"
     await response(scope, receive, send)

@@ -13,12 +13,15 @@ from collections.abc import Callable
 
 from fastapi import APIRouter, FastAPI, Request, Response
 from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException
+from starlette.types import Receive, Scope, Send
 
 from appliance.api.routes import include_router
 from appliance.api.wsbd.documents import Result, render
 from appliance.api.wsbd.facade import WsbdFacade
 from appliance.api.wsbd.status import Status
-from appliance.errors import ApplianceError
+from appliance.api.problems import refuse
+from appliance.errors import ApplianceError, DownloadsBusy
 from appliance.service.capture_service import CaptureService
 from appliance.service.keys import Role
 
@@ -35,10 +38,12 @@ def _answer(request: Request, result: Result) -> Response:
     return Response(render(result, facade.settings.namespace), media_type=_media_type(request))
 
 
-async def answer_busy(exc: ApplianceError, scope: Scope, receive: Receive, send: Send) -> None:
-    """A download that found no free download slot (``DownloadSlots``): WS-BD's own word
-    for "ask again later" is ``preparingDownload``."""
-    await _answer(Request(scope), Result(Status.PREPARING_DOWNLOAD, message=exc.detail))(scope, receive, send)
+async def answer_refusal(exc: ApplianceError, scope: Scope, receive: Receive, send: Send) -> None:
+    """A request the middleware refused (a body too large, no free download slot), as a
+    result document: WS-BD answers everything so. Its word for "ask again later" is
+    ``preparingDownload``; anything else is a ``failure`` saying why."""
+    status = Status.PREPARING_DOWNLOAD if isinstance(exc, DownloadsBusy) else Status.FAILURE
+    await refuse(exc, scope, receive, send, answer=_answer(Request(scope), Result(status, message=exc.detail)))
 
 
 def _refusal(request: Request, role: Role) -> Result | None:
@@ -99,7 +104,10 @@ async def set_configuration(request: Request, session_id: str) -> Response:
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if content_type and content_type not in XML_TYPES:
         return _answer(request, Result(Status.FAILURE, message="send the configuration as application/xml or text/xml"))
-    body = await request.body()
+    try:
+        body = await request.body()
+    except HTTPException as exc:  # BodyLimit: a chunked body that grew past the limit
+        return _answer(request, Result(Status.FAILURE, message=str(exc.detail)))
     return await run_in_threadpool(_run, request, "operator", lambda wsbd: wsbd.set_configuration(session_id, body))
 
 
