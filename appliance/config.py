@@ -95,6 +95,10 @@ class ApiConfig(Section):
     download_wait_s: float = Field(
         30.0, gt=0, le=600, description="A download waits this long for a slot, then gets 503 with Retry-After."
     )
+    download_send_timeout_s: float = Field(
+        30.0, gt=0, le=600, description="A download client that takes longer for one chunk (plus 1 s per 100 kB) "
+        "is dropped, freeing its slot."
+    )
 
 
 class StoreConfig(Section):

@@ -4,7 +4,9 @@ thread, and the rest of the API keeps answering."""
 from __future__ import annotations
 
 import io
+import socket
 import threading
+import time
 import uuid
 import zipfile
 
@@ -14,7 +16,7 @@ from appliance.api import downloads
 from appliance.config import AppConfig
 from tests.conftest import SMALL_RIG, deep_merge, private_state
 from tests.inprocess_server import build_service, serving
-from tests.service_process import wait_for_job
+from tests.service_process import running_daemon, wait_for_job
 from tests.wsbd_client import WsbdClient
 
 
@@ -65,3 +67,28 @@ def test_downloads_beyond_the_slots_wait_then_get_503_while_the_api_answers(tmp_
     assert busy.headers["content-type"] == "application/problem+json" and busy.headers["retry-after"] == "1"
     assert busy.json()["type"].endswith("/downloads_busy")
     assert all(zipped_files(answer.content) == expected for answer in answers if answer.status_code == 200)
+
+
+def test_a_client_that_stops_reading_a_download_is_dropped_and_frees_its_slot(write_config):
+    # A slot is held while the file is sent: a client that never read held it for good,
+    # and with every slot so held no download was answered again.
+    config = write_config({"api": {"download_slots": 1, "download_wait_s": 20, "download_send_timeout_s": 1}})
+    with running_daemon(config) as daemon, httpx.Client(base_url=daemon.base, timeout=60) as client:
+        capture = wait_for_job(client, client.post("/v1/captures", json={}).headers["location"])
+        zip_url = f"/v1/captures/{capture['id']}/capture.zip"
+        host, port = daemon.base.removeprefix("http://").split(":")
+        stalled = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # before connecting: a small window
+        try:
+            stalled.connect((host, int(port)))
+            stalled.sendall(f"GET {zip_url} HTTP/1.1\r\nHost: {host}\r\n\r\n".encode())  # and never reads
+            time.sleep(0.5)
+            started = time.monotonic()
+            answer = client.get(zip_url)
+            waited_s = time.monotonic() - started
+        finally:
+            stalled.close()
+        assert answer.status_code == 200 and waited_s < 15, (answer.status_code, waited_s)
+        assert client.get("/v1/status").status_code == 200
+    assert "client too slow" in daemon.output and "a response was cut short" in daemon.output
+    assert "ERROR" not in daemon.output and "Traceback" not in daemon.output, daemon.output[-3000:]

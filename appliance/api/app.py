@@ -91,7 +91,8 @@ def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI
         await answer(exc, scope, receive, send)
 
     app.add_middleware(DownloadSlots, paths=download_routes(wsbd_prefix), slots=api.download_slots,
-                       wait_s=api.download_wait_s, busy=refusal)  # innermost: no key, no slot
+                       wait_s=api.download_wait_s, send_timeout_s=api.download_send_timeout_s,
+                       busy=refusal)  # innermost: no key, no slot
     app.add_middleware(BodyLimit, max_bytes=api.max_body_bytes, file_routes=FILE_ROUTES, answer=refusal)
     app.add_middleware(Authenticate)  # outside the body limit: no key, no word about bodies
     app.add_middleware(SameOrigin)

@@ -31,6 +31,20 @@ from appliance.service.sd_notify import Notifier
 log = logging.getLogger("appliance.serve")
 
 
+class CutShortResponses(logging.Filter):
+    """uvicorn logs a response the application ended before its last byte as an ERROR. The
+    daemon ends them so on purpose, having logged why (a stream's or a download's client
+    reading too slowly): a WARNING, saying what it means."""
+
+    MESSAGE = "ASGI callable returned without completing response."
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.getMessage() == self.MESSAGE:
+            record.levelno, record.levelname = logging.WARNING, logging.getLevelName(logging.WARNING)
+            record.msg, record.args = "a response was cut short and its connection closed", ()
+        return True
+
+
 class ApplianceServer(uvicorn.Server):
     def __init__(
         self,
@@ -43,6 +57,9 @@ class ApplianceServer(uvicorn.Server):
         streams_end: asyncio.Event,
     ) -> None:
         super().__init__(config)
+        uvicorn_log = logging.getLogger("uvicorn.error")
+        if not any(isinstance(known, CutShortResponses) for known in uvicorn_log.filters):
+            uvicorn_log.addFilter(CutShortResponses())
         self.streams_end = streams_end
         self.service = service
         self.keyring = keyring
