@@ -99,7 +99,6 @@ def pollers(base: str, headers: dict[str, str], clients: int, stop: multiprocess
     done = 0
 
     async def poll() -> None:
-        nonlocal done
         limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
         async with httpx.AsyncClient(base_url=base, headers=headers, timeout=30, limits=limits) as client:
 

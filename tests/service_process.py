@@ -99,6 +99,20 @@ class Daemon:
         self._reader.join(2)
 
 
+def wait_healthy_through(client: httpx.Client, daemon: Daemon, timeout_s: float = 30.0) -> None:
+    """Until ``/healthz`` answers 200 through ``client`` (a daemon on a unix socket, whose
+    own ``wait_healthy`` knows only its port)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            if client.get("/healthz").status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        assert time.monotonic() < deadline and daemon.process.poll() is None, daemon.output
+        time.sleep(0.1)
+
+
 @contextlib.contextmanager
 def running_daemon(
     config_path: Path, *, env: dict[str, str] | None = None, timeout_s: float = 30.0, port: int | None = None,

@@ -9,7 +9,7 @@ import httpx
 import pytest
 
 from tests.conftest import small_rig_config, subprocess_env
-from tests.service_process import Daemon, running_daemon
+from tests.service_process import Daemon, running_daemon, wait_healthy_through
 
 
 def appliance(config_path, *args) -> subprocess.CompletedProcess:
@@ -175,14 +175,7 @@ def test_unix_socket_without_keys(write_config, tmp_path):
     try:
         transport = httpx.HTTPTransport(uds=str(socket_path))
         with httpx.Client(transport=transport, base_url="http://appliance", timeout=5) as client:
-            deadline = time.monotonic() + 30
-            while True:
-                try:
-                    assert client.get("/healthz").status_code == 200
-                    break
-                except httpx.TransportError:
-                    assert time.monotonic() < deadline and daemon.process.poll() is None, daemon.output
-                    time.sleep(0.1)
+            wait_healthy_through(client, daemon)
             assert client.get("/v1/status").status_code == 200
     finally:
         daemon.stop()

@@ -2,7 +2,6 @@
 during a capture, SIGHUP reload, and kill -9 in the middle of a store write."""
 
 import asyncio
-import contextlib
 import os
 import shutil
 import signal
@@ -24,7 +23,7 @@ from appliance.errors import ConfigError
 from appliance.service.sd_notify import Notifier
 from tests import service_process
 from tests.conftest import SMALL_RIG, deep_merge, private_state
-from tests.service_process import Daemon, running_daemon, wait_for_job
+from tests.service_process import Daemon, running_daemon, wait_for_job, wait_healthy_through
 
 
 @pytest.fixture
@@ -236,12 +235,7 @@ def test_a_served_unix_socket_is_not_taken_over_and_a_stale_one_is(write_config,
     try:
         transport = httpx.HTTPTransport(uds=path, retries=50)
         with httpx.Client(transport=transport, base_url="http://appliance", timeout=30) as client:
-            deadline = time.monotonic() + 30
-            while first.process.poll() is None and time.monotonic() < deadline:
-                with contextlib.suppress(httpx.TransportError):
-                    if client.get("/healthz").status_code == 200:
-                        break
-                time.sleep(0.1)
+            wait_healthy_through(client, first)
             # Another daemon, on a store of its own, must not unlink the socket the first serves.
             other_store = {"store": {"path": str(tmp_path / "other-store")}, "api": {"unix_socket": path}}
             second = Daemon(write_config(other_store, name="other.yaml"))
@@ -257,14 +251,7 @@ def test_a_served_unix_socket_is_not_taken_over_and_a_stale_one_is(write_config,
         third = Daemon(write_config(other_store, name="other.yaml"))
         try:
             with httpx.Client(transport=httpx.HTTPTransport(uds=path), base_url="http://appliance", timeout=5) as client:
-                deadline = time.monotonic() + 30
-                while True:
-                    try:
-                        assert client.get("/healthz").status_code == 200
-                        break
-                    except httpx.TransportError:
-                        assert time.monotonic() < deadline and third.process.poll() is None, third.output
-                        time.sleep(0.1)
+                wait_healthy_through(client, third)
         finally:
             third.stop()
     finally:

@@ -13,7 +13,7 @@ import pytest
 from appliance.service.jobs import CaptureRequest, Job
 from appliance.service.pipeline_worker import PipelineWorker
 from appliance.storage.store import new_capture_id
-from tests.inprocess_server import build_service
+from tests.inprocess_server import build_service, hardware_open
 
 EXIT_CODE = 3
 
@@ -39,13 +39,9 @@ def test_a_crashed_worker_fails_the_job_with_pipeline_crashed(small_config):
     service = build_service(small_config)
     real_run = service.pipeline.run
     service.pipeline.run = lambda data, settings, **waiting: real_run(ExitOnArrival(), settings, **waiting)
-    assert service._open_hardware()
-    try:
+    with hardware_open(service):
         job = Job(id=new_capture_id(), request=CaptureRequest())
         service._execute(job)
-    finally:
-        service._close_hardware()
-        service.pipeline.stop()
     assert job.state == "failed"
     assert job.error["type"] == "pipeline_crashed", job.error
     assert f"exit code {EXIT_CODE}" in job.error["detail"]
@@ -64,13 +60,9 @@ def test_a_worker_that_dies_while_taking_the_frames_fails_the_job_with_pipeline_
         threading.Timer(0.3, os.kill, (pid, signal.SIGKILL)).start()
 
     service.pipeline.start = start_then_die_while_reading
-    assert service._open_hardware()
-    try:
+    with hardware_open(service):
         job = Job(id=new_capture_id(), request=CaptureRequest())
         service._execute(job)
-    finally:
-        service._close_hardware()
-        service.pipeline.stop()
     assert (job.state, job.error["type"]) == ("failed", "pipeline_crashed"), job.error
 
 

@@ -7,7 +7,6 @@ reference reader, with the unit's setting in force. Here the daemon and every pr
 starts run under the kernel's own denial, the one systemd applies.
 """
 
-import mmap
 import subprocess
 import sys
 from pathlib import Path
@@ -23,7 +22,7 @@ UNIT = REPO_ROOT / "deploy/systemd/appliance.service"
 
 # Asks for a mapping that is writable and executable at once: what a JIT does first.
 WRITABLE_EXECUTABLE = ("import mmap; mmap.mmap(-1, mmap.PAGESIZE, "
-                       f"prot=mmap.PROT_READ | mmap.PROT_WRITE | mmap.PROT_EXEC); print('mapped')")
+                       "prot=mmap.PROT_READ | mmap.PROT_WRITE | mmap.PROT_EXEC); print('mapped')")
 
 
 def _python(*arguments: str) -> subprocess.CompletedProcess:
