@@ -14,7 +14,8 @@ from appliance.api import (
     preview_routes, service_routes, session_routes,
 )
 from appliance.api.auth import Authenticate, Authenticator
-from appliance.api.middleware import BodyLimit, DownloadSlots, HeadAsGet, RequestLog, SameOrigin
+from appliance.api.download_slots import DownloadSlots
+from appliance.api.middleware import BodyLimit, HeadAsGet, RequestLog, SameOrigin
 from appliance.api.problems import install_problem_handlers, refuse
 from appliance.api.routes import include_router
 from appliance.api.schemas import problems
@@ -28,12 +29,6 @@ from appliance.service.enrolments import EnrolmentService
 # The routes whose bodies are files (a calibration with gain maps, a reference print or
 # template to verify against): only these take bodies up to api.max_body_bytes.
 FILE_ROUTES = re.compile(r"/v1/calibration|/v1/captures/[^/]+/verify")
-
-
-def download_routes(wsbd_prefix: str) -> re.Pattern[str]:
-    """The GET routes that send a file built in memory: a capture's zip, frames, artifacts,
-    prints and templates, an enrolment's transaction, WS-BD's downloads."""
-    return re.compile(rf"/v1/captures/[^/]+/.+|/v1/enrolments/[^/]+/transaction\.an2|{re.escape(wsbd_prefix)}/download/.+")
 
 
 def document_rig(app: FastAPI, *, led_count: int, supports_exposure: bool) -> None:
@@ -90,9 +85,8 @@ def create_app(service: CaptureService, authenticator: Authenticator) -> FastAPI
         answer = wsbd_routes.answer_refusal if scope["path"].startswith(f"{wsbd_prefix}/") else refuse
         await answer(exc, scope, receive, send)
 
-    app.add_middleware(DownloadSlots, paths=download_routes(wsbd_prefix), slots=api.download_slots,
-                       wait_s=api.download_wait_s, send_timeout_s=api.download_send_timeout_s,
-                       busy=refusal)  # innermost: no key, no slot
+    app.add_middleware(DownloadSlots, slots=api.download_slots, wait_s=api.download_wait_s,
+                       send_timeout_s=api.download_send_timeout_s, busy=refusal)  # innermost: no key, no slot
     app.add_middleware(BodyLimit, max_bytes=api.max_body_bytes, file_routes=FILE_ROUTES, answer=refusal)
     app.add_middleware(Authenticate)  # outside the body limit: no key, no word about bodies
     app.add_middleware(SameOrigin)

@@ -1,5 +1,6 @@
-"""ASGI middleware: a request body limit, a bound on concurrent file downloads, cross-origin
-writes refused, HEAD on GET routes, and one log line per request (never a secret)."""
+"""ASGI middleware: a request body limit, cross-origin writes refused, HEAD on GET routes,
+and one log line per request (never a secret). The bound on concurrent file downloads is
+``download_slots``."""
 
 from __future__ import annotations
 
@@ -9,12 +10,11 @@ import time
 from collections.abc import Awaitable, Callable
 from urllib.parse import urlsplit
 
-import anyio
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from appliance.api.problems import loggable, refuse
-from appliance.errors import ApplianceError, CrossOrigin, DownloadsBusy, PayloadTooLarge
+from appliance.errors import ApplianceError, CrossOrigin, PayloadTooLarge
 
 # Methods that change nothing: any page may send them (the browser keeps it from reading the answer).
 SAFE_METHODS = ("GET", "HEAD", "OPTIONS")
@@ -66,64 +66,6 @@ class BodyLimit:
             return message
 
         await self.app(scope, limited_receive, send)
-
-
-class ClientTooSlow(Exception):
-    """A download's chunk did not reach its client in time."""
-
-
-# A client must take a download's chunks at this rate at least, after a fixed allowance.
-DOWNLOAD_MIN_BYTES_PER_S = 100_000
-
-
-class DownloadSlots:
-    """At most ``slots`` of the downloads whose path matches ``paths`` are built and sent at
-    once. A file download is built whole in memory on a worker thread (Starlette runs a
-    synchronous route on one of 40): sixty concurrent capture zips of a 1.3 MP capture took
-    the daemon to about 1 GB and every route waiting on those threads stalled. The others
-    wait their turn here, holding no thread, and after ``wait_s`` are answered by ``busy``
-    (by default a 503 with Retry-After).
-
-    A slot is held while the file is sent, so a client that stops reading would hold it for
-    good: each chunk must reach the client within ``send_timeout_s`` plus a second per
-    ``DOWNLOAD_MIN_BYTES_PER_S``, or the client is dropped and its slot freed."""
-
-    def __init__(self, app: ASGIApp, *, paths: re.Pattern[str], slots: int, wait_s: float, send_timeout_s: float,
-                 busy: Callable[[ApplianceError, Scope, Receive, Send], Awaitable[None]] = refuse) -> None:
-        self.app = app
-        self.paths = paths
-        self.wait_s = wait_s
-        self.send_timeout_s = send_timeout_s
-        self.busy = busy
-        self.slots = anyio.CapacityLimiter(slots)  # bound to the server's event loop at first use
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope["method"] not in ("GET", "HEAD") or not self.paths.fullmatch(scope["path"]):
-            await self.app(scope, receive, send)
-            return
-        try:
-            with anyio.fail_after(self.wait_s):
-                await self.slots.acquire()
-        except TimeoutError:
-            busy = DownloadsBusy(f"{int(self.slots.total_tokens)} downloads are being prepared and sent; "
-                                 "ask again shortly", retry_after_s=max(1, round(self.wait_s)))
-            await self.busy(busy, scope, receive, send)
-            return
-
-        async def send_in_time(message: Message) -> None:
-            allowed_s = self.send_timeout_s + len(message.get("body", b"")) / DOWNLOAD_MIN_BYTES_PER_S
-            try:
-                with anyio.fail_after(allowed_s):
-                    await send(message)
-            except TimeoutError:
-                raise ClientTooSlow(f"a chunk took over {allowed_s:.0f} s") from None
-
-        try:
-            await self.app(scope, receive, send_in_time)
-        except ClientTooSlow as exc:  # the answer is cut short: the server closes the connection
-            log.warning("%s: client too slow (%s); dropped", loggable(scope["path"]), exc)
-        finally:
-            self.slots.release()
 
 
 class SameOrigin:

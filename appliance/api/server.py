@@ -32,16 +32,24 @@ log = logging.getLogger("appliance.serve")
 
 
 class CutShortResponses(logging.Filter):
-    """uvicorn logs a response the application ended before its last byte as an ERROR. The
-    daemon ends them so on purpose, having logged why (a stream's or a download's client
-    reading too slowly): a WARNING, saying what it means."""
+    """uvicorn logs a response the application ended before its last byte as an ERROR, and
+    at shutdown, connections still open once every request has ended too. The daemon ends
+    responses so on purpose, having logged why (a stream's or a download's client reading
+    too slowly, or the daemon stopping), and such a client's connection stays open until it
+    reads or the process ends: WARNINGs, saying what they mean. Requests cancelled at
+    shutdown (a count above 0) stay ERRORs."""
 
-    MESSAGE = "ASGI callable returned without completing response."
+    RENAMED = {
+        "ASGI callable returned without completing response.": "a response was cut short and its connection closed",
+        "Cancel 0 running task(s), timeout graceful shutdown exceeded":
+            "connections of clients that stopped reading were still open at shutdown; they close with the process",
+    }
 
     def filter(self, record: logging.LogRecord) -> bool:
-        if record.getMessage() == self.MESSAGE:
+        renamed = self.RENAMED.get(record.getMessage())
+        if renamed is not None:
             record.levelno, record.levelname = logging.WARNING, logging.getLevelName(logging.WARNING)
-            record.msg, record.args = "a response was cut short and its connection closed", ()
+            record.msg, record.args = renamed, ()
         return True
 
 
