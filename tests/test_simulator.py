@@ -1,6 +1,7 @@
 """The simulator must be as hard as real skin, and its truth must be right."""
 
 import dataclasses
+import threading
 import time
 
 import cv2
@@ -250,4 +251,21 @@ def test_the_simulated_camera_works_out_every_leds_light_once_it_opens():
     ambient, frames = world.render_sequence()  # the same light as rendered on demand
     fresh = SimulatedWorld.from_config(AppConfig(**SMALL_RIG))
     assert np.array_equal(frames, fresh.render_sequence()[1])
+    camera.close()
+
+
+def test_closing_the_simulated_camera_stops_working_out_the_light_and_reopening_finishes_it():
+    # Left running in the background, the render made a daemon stopped right after it
+    # started exit with SIGABRT (-6) from OpenCV's code as the process went down.
+    world = SimulatedWorld.from_config(AppConfig(**SMALL_RIG))
+    camera = SimulatedCamera(world)
+    camera.open()
+    camera.close()
+    assert not [thread for thread in threading.enumerate() if thread.name == "simulated-light"]
+    assert len(world._transport) < len(world.leds)
+    camera.open()
+    deadline = time.monotonic() + 20
+    while len(world._transport) < len(world.leds):
+        assert time.monotonic() < deadline, sorted(world._transport)
+        time.sleep(0.05)
     camera.close()

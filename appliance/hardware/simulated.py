@@ -115,10 +115,13 @@ class SimulatedWorld:
         else:
             self.set_led(led, level)
 
-    def prepare(self) -> None:
-        """Render every LED's light transport now, one at a time under the lock: at 1.3 MP
-        the first capture otherwise spent 6 s on them (19 s on a loaded machine)."""
+    def prepare(self, stop: threading.Event | None = None) -> None:
+        """Render every LED's light transport now, one at a time under the lock, until
+        ``stop`` is set: at 1.3 MP the first capture otherwise spent 6 s on them (19 s on a
+        loaded machine)."""
         for index in range(len(self.leds)):
+            if stop is not None and stop.is_set():
+                return
             with self._lock:
                 self._led_transport(index)
 
@@ -257,7 +260,8 @@ class SimulatedCamera(Camera):
         self._clock_origin_s = monotonic_s()
         self._sequence = 0
         self.is_open = False
-        self._prepared = False
+        self._preparing: threading.Thread | None = None
+        self._stop_preparing = threading.Event()
 
     @property
     def bit_depth(self) -> int:
@@ -269,12 +273,20 @@ class SimulatedCamera(Camera):
 
     def open(self) -> None:
         self.is_open = True
-        if not self._prepared:  # the rig is up: its light is worked out while nobody waits yet
-            self._prepared = True
-            threading.Thread(target=self.world.prepare, name="simulated-light", daemon=True).start()
+        if self._preparing is None:  # the rig is up: its light is worked out while nobody waits yet
+            self._stop_preparing.clear()
+            self._preparing = threading.Thread(target=self.world.prepare, args=(self._stop_preparing,),
+                                               name="simulated-light", daemon=True)
+            self._preparing.start()
 
     def close(self) -> None:
         self.is_open = False
+        if self._preparing is not None:
+            # Stopped after the LED it renders: a render still running as the process exits
+            # aborts it inside OpenCV ("terminate called", exit -6 for a SIGTERM'd daemon).
+            self._stop_preparing.set()
+            self._preparing.join()
+            self._preparing = None
 
     def _fit_in_frame(self, exposure_s: float) -> float:
         return min(exposure_s, self.frame_period_s) if self.frame_period_s else exposure_s
