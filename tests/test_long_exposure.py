@@ -30,17 +30,22 @@ def test_a_capture_longer_than_the_stall_limit_keeps_the_hardware_thread_alive(s
     # each frame does not. The watchdog (and /healthz) must see progress, not a stuck thread.
     config = _with(small_config, camera={"exposure_us": 150_000}, daemon={"hardware_stall_s": 1.1})
     with hardware_open(build_service(config)) as service:
-        since_heartbeat = []  # what hardware_alive compares with the stall limit, at every event
+        # What hardware_alive compares with the stall limit, at every event of the capture
+        # up to its reconstruction (the frames' part: the worker's first reconstruction and
+        # NFIQ 2 take 1.2-1.9 s of their own on this rig, under the 60 s default limit).
+        since_heartbeat = []
         publish = service._publish
 
         def watching(job):
-            since_heartbeat.append(time.monotonic() - service.heartbeat_s)
+            if job.stage == "capturing" or not any(stage == "reconstructing" for stage, _ in since_heartbeat):
+                since_heartbeat.append((job.stage, time.monotonic() - service.heartbeat_s))
             publish(job)
 
         service._publish = watching
         service.heartbeat_s = time.monotonic()
-        started = time.monotonic()
         job = Job(id=new_capture_id(), request=CaptureRequest())
         service._execute(job)
         assert job.state == "succeeded", job.error
-        assert time.monotonic() - started > 1.1 and max(since_heartbeat) < 1.1, since_heartbeat
+        assert job.timings_s["capture"] > 1.1, job.timings_s  # the frames outlast the limit...
+        assert since_heartbeat[-1][0] == "reconstructing" and len(since_heartbeat) >= 10, since_heartbeat
+        assert max(gap for _, gap in since_heartbeat) < 1.1, since_heartbeat  # ...each frame does not

@@ -6,6 +6,7 @@ import httpx
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
+from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import positive_data_acceptance
 
 from appliance.api.preview_routes import START_S
@@ -43,7 +44,15 @@ def test_api_conforms_to_its_schema(case):
         # Frames keep coming, so no read timeout ends it; tests/test_preview.py reads that stream.
         return
     # The event stream never ends: read it for half a second (its first event comes at once).
-    # A preview frame is waited for up to START_S before a 503: the client waits longer.
-    timeouts = {"/v1/events": 0.5, "/v1/preview.jpg": START_S + 10}
+    # A preview frame (for placement too) is waited for up to START_S before a 503: the
+    # client waits longer. That 503 is no server error but the documented answer while
+    # the fuzzer's own captures hold the camera (one with a long exposure, say).
+    timeouts = {"/v1/events": 0.5, "/v1/preview.jpg": START_S + 10, "/v1/placement": START_S + 10}
     stream = {"timeout": timeouts[case.operation.path]} if case.operation.path in timeouts else {}
-    case.call_and_validate(headers=OPERATOR_KEY, excluded_checks=excluded, **stream)
+    previewing = case.operation.path in ("/v1/preview.jpg", "/v1/placement")
+    if previewing:
+        excluded.append(not_a_server_error)
+    response = case.call_and_validate(headers=OPERATOR_KEY, excluded_checks=excluded, **stream)
+    if previewing and response.status_code >= 500:
+        assert response.status_code == 503, response.text
+        assert response.json()["type"].endswith("/preview_unavailable"), response.text

@@ -711,12 +711,15 @@ class CaptureService:
         except Cancelled:
             job.state, job.finished = "cancelled", utc_now()
         except ApplianceError as exc:
+            log.warning("capture %s failed: %s", job.id, exc.detail)
+            if is_hardware_problem(exc.problem_type):
+                # The rig is in fault before anyone sees the job fail: a client that asks
+                # at once (WS-BD's initialize after a sensorFailure) is told of the fault,
+                # not of a link caught closing.
+                self._hardware_failed(exc)
             job.state, job.finished = "failed", utc_now()
             job.error = error_record(exc)
-            log.warning("capture %s failed: %s", job.id, exc.detail)
             self.failures_total.inc(exc.problem_type)
-            if is_hardware_problem(exc.problem_type):
-                self._hardware_failed(exc)
         except Exception as exc:  # a bug must not kill the hardware thread
             log.exception("capture %s failed unexpectedly", job.id)
             job.state, job.finished = "failed", utc_now()
