@@ -28,6 +28,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from appliance.api.problems import loggable, refuse
 from appliance.api.routes import matching_route
+from appliance.api.wsbd import routes as wsbd_routes
 from appliance.errors import ApplianceError, DownloadsBusy
 
 log = logging.getLogger("appliance.downloads")
@@ -52,12 +53,8 @@ def takes_a_slot(scope: Scope) -> bool:
     route = matching_route(scope)
     if route is None or route.name not in DOWNLOAD_ROUTES:
         return False
-    if route.name.startswith("wsbd_"):
-        try:
-            scope["app"].state.authenticator.check(Request(scope).headers.get("x-api-key"), "reader")
-        except ApplianceError:
-            return False
-    return True
+    role = wsbd_routes.ROLES.get(route.name)
+    return role is None or wsbd_routes.key_refusal(Request(scope), role) is None
 
 
 class DownloadSlots:

@@ -46,7 +46,7 @@ async def answer_refusal(exc: ApplianceError, scope: Scope, receive: Receive, se
     await refuse(exc, scope, receive, send, answer=_answer(Request(scope), Result(status, message=exc.detail)))
 
 
-def _refusal(request: Request, role: Role) -> Result | None:
+def key_refusal(request: Request, role: Role) -> Result | None:
     """A failure result if the request's API key may not act as ``role``, else None."""
     try:
         request.state.key_id = request.app.state.authenticator.check(request.headers.get("x-api-key"), role)
@@ -56,7 +56,7 @@ def _refusal(request: Request, role: Role) -> Result | None:
 
 
 def _run(request: Request, role: Role, operation: Callable[[WsbdFacade], Result]) -> Response:
-    result = _refusal(request, role)
+    result = key_refusal(request, role)
     if result is None:
         try:
             result = operation(request.app.state.wsbd)
@@ -92,13 +92,17 @@ def _endpoint(role: Role, operation: Callable[..., Result]):
     return endpoint
 
 
+# The role each WS-BD route's key must have, by route name.
+ROLES: dict[str, Role] = {}
+
 for _method, _path, _role, _operation in OPERATIONS:
+    ROLES[f"wsbd_{_operation.__name__}"] = _role
     router.add_api_route(_path, _endpoint(_role, _operation), methods=[_method], name=f"wsbd_{_operation.__name__}")
 
 
 @router.post("/configure/{session_id}", name="wsbd_set_configuration")
 async def set_configuration(request: Request, session_id: str) -> Response:
-    refused = _refusal(request, "operator")  # before the body is read
+    refused = key_refusal(request, "operator")  # before the body is read
     if refused is not None:
         return _answer(request, refused)
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
