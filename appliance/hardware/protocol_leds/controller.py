@@ -44,10 +44,10 @@ class ProtocolLedController(LedController):
         # Each LED's level as the controller last acknowledged it (what status reports as
         # "lit", as the simulated controller does); None once a command's fate is unknown,
         # known again after the next acknowledged ALL_OFF (all_off, open, close). Known
-        # only for the link's session it was acknowledged in: a reconnection or a reboot
-        # since leaves them to the firmware. Read once into a local: other threads set it.
+        # only for the generation it was acknowledged in: a reconnection or a reboot since
+        # leaves them to the firmware. Read once into a local: other threads set it.
         self._levels: list[float] | None = None
-        self._levels_session: tuple[int, int] | None = None
+        self._levels_generation: int | None = None
 
     @property
     def led_count(self) -> int:
@@ -76,7 +76,7 @@ class ProtocolLedController(LedController):
             raise ValueError(f"level {level} outside [0, 1]")
         acknowledged_s = self._command(SetLed(index=led - 1, level=round(level * LEVEL_FULL)))
         levels = self._levels
-        if levels is not None and self._levels_session == self._session():
+        if levels is not None and self._levels_generation == self.generation():
             levels[led - 1] = round(level * LEVEL_FULL) / LEVEL_FULL
         return acknowledged_s
 
@@ -85,11 +85,8 @@ class ProtocolLedController(LedController):
         self._all_acknowledged_off()
         return acknowledged_s
 
-    def _session(self) -> tuple[int, int]:
-        return self.link.counters.reconnects, self.link.counters.reboots
-
     def _all_acknowledged_off(self) -> None:
-        self._levels, self._levels_session = [0.0] * self.led_count, self._session()
+        self._levels, self._levels_generation = [0.0] * self.led_count, self.generation()
 
     def read_status(self) -> dict[str, Any]:
         """Ask the controller for its fault flags and temperature."""
@@ -119,12 +116,12 @@ class ProtocolLedController(LedController):
                                      f"({self.link.last_error or 'link lost'})")
 
     def generation(self) -> int:
-        reconnects, reboots = self._session()
-        return reconnects + reboots
+        # Both counters only grow: their sum changes whenever either does.
+        return self.link.counters.reconnects + self.link.counters.reboots
 
     def status(self) -> dict[str, Any]:
         levels = self._levels
-        known = levels is not None and self.link.state is LinkState.UP and self._levels_session == self._session()
+        known = levels is not None and self.link.state is LinkState.UP and self._levels_generation == self.generation()
         status = {**self.link.snapshot(), "lit": list(levels) if known else None}
         if self.last_status is not None:
             status["controller"] = _describe_status(self.last_status)
