@@ -158,29 +158,45 @@ def back_to_back_captures(base: str, headers: dict[str, str], stop: multiprocess
     report.put(f"{len(finished)} captures" + (f", {statistics.median(gaps):.1f} s each" if gaps else ""))
 
 
+class Repeaters:
+    """``clients`` threads, each with a client of its own, sending ``ask`` again and again
+    until ``stop``; ``joined`` waits for them and says how often each answer came."""
+
+    def __init__(self, clients: int, base: str, headers: dict[str, str], timeout_s: float,
+                 ask: Callable[[httpx.Client], str], stop: multiprocessing.synchronize.Event) -> None:
+        self.counts: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self.threads = [threading.Thread(target=self._repeat, args=(base, headers, timeout_s, ask, stop))
+                        for _ in range(clients)]
+        for thread in self.threads:
+            thread.start()
+
+    def _repeat(self, base: str, headers: dict[str, str], timeout_s: float, ask: Callable[[httpx.Client], str],
+                stop: multiprocessing.synchronize.Event) -> None:
+        with httpx.Client(base_url=base, headers=headers, timeout=timeout_s) as client:
+            while not stop.is_set():
+                answer = ask(client)
+                with self._lock:
+                    self.counts[answer] = self.counts.get(answer, 0) + 1
+
+    def joined(self) -> str:
+        for thread in self.threads:
+            thread.join()
+        return ", ".join(f"{count} x {answer}" for answer, count in sorted(self.counts.items()))
+
+
 def flood(base: str, senders: int, stop: multiprocessing.synchronize.Event, report: multiprocessing.Queue) -> None:
     """``senders`` clients without a key, each POSTing a 60 MB JSON body again and again."""
     body = b'{"label": "' + b"x" * (FLOOD_BODY_BYTES - 13) + b'"}'
-    counts: dict[str, int] = {}
-    lock = threading.Lock()
 
-    def sender() -> None:
-        with httpx.Client(base_url=base, timeout=60) as client:
-            while not stop.is_set():
-                try:
-                    response = client.post("/v1/captures", content=body, headers={"content-type": "application/json"})
-                    answer = str(response.status_code)
-                except httpx.TransportError:  # refused before the body was sent
-                    answer = "connection closed"
-                with lock:
-                    counts[answer] = counts.get(answer, 0) + 1
+    def post(client: httpx.Client) -> str:
+        try:
+            return str(client.post("/v1/captures", content=body, headers={"content-type": "application/json"})
+                       .status_code)
+        except httpx.TransportError:  # refused before the body was sent
+            return "connection closed"
 
-    threads = [threading.Thread(target=sender) for _ in range(senders)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
-    report.put("POSTs: " + ", ".join(f"{count} x {answer}" for answer, count in sorted(counts.items())))
+    report.put("POSTs: " + Repeaters(senders, base, {}, 60, post, stop).joined())
 
 
 def resident_mb(pid: int) -> float:
@@ -195,26 +211,11 @@ def zip_downloads(base: str, headers: dict[str, str], clients: int, url: str, pi
                   stop: multiprocessing.synchronize.Event, report: multiprocessing.Queue) -> None:
     """``clients`` clients each downloading a capture's zip again and again; reports the
     daemon's resident memory at its largest meanwhile (sampled every 50 ms)."""
-    counts: dict[int, int] = {}
-    lock = threading.Lock()
     peak_mb = resident_mb(pid)
-
-    def downloader() -> None:
-        with httpx.Client(base_url=base, headers=headers, timeout=120) as client:
-            while not stop.is_set():
-                status = client.get(url).status_code
-                with lock:
-                    counts[status] = counts.get(status, 0) + 1
-
-    threads = [threading.Thread(target=downloader) for _ in range(clients)]
-    for thread in threads:
-        thread.start()
+    downloads = Repeaters(clients, base, headers, 120, lambda client: str(client.get(url).status_code), stop)
     while not stop.wait(0.05):
         peak_mb = max(peak_mb, resident_mb(pid))
-    for thread in threads:
-        thread.join()
-    report.put("zips: " + ", ".join(f"{count} x {status}" for status, count in sorted(counts.items()))
-               + f"; daemon peak {peak_mb:.0f} MB")
+    report.put(f"zips: {downloads.joined()}; daemon peak {peak_mb:.0f} MB")
 
 
 class Phase:
