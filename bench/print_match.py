@@ -8,6 +8,7 @@ Run from the repository root::
     python -m bench.print_match --fingers 20 --truths-only  # the truth prints against each other
     python -m bench.print_match --ids 6,17 --sizes 1.3  # chosen fingers (impostors among them only)
     python -m bench.print_match --ids 2,6 --nfiq2-detail  # why NFIQ 2 of print and truth differ
+    python -m bench.print_match --ids 11 --scene subsurface_blur_mm=0  # the same fingers in another scene
 
 Every finger has its own identity (ridge pattern), size, skin (albedo 0.30-0.65 and its
 mottling, an oil film 0.15-0.6 of the diffuse, ridges 30-60 µm peak to valley) and pose
@@ -20,8 +21,9 @@ truth print, NFIQ 2 of print and truth, usable area (half-overlapping 64 px bloc
 coherent ridges) against the truth's ("area/truth"; above 1 where the camera sees more of
 the finger than the truth print holds), the share of the truth's usable area that the
 print's usable blocks cover once registered ("covers", the issue's area figure), and the
-ridge-spacing error of every usable block against the same block of the truth. Needs
-``nbis-py`` (x86-64).
+ridge-spacing error of every usable block against the same block of the truth (with
+``--per-finger``, also where its worst block lies: mm below the print's top edge, the
+tip, and across the print from -1, its left edge, to +1). Needs ``nbis-py`` (x86-64).
 
 ``--nfiq2-detail`` adds what lies behind NFIQ 2's drops: every print and truth print scored
 again after changes no eye would see (moved by half a pixel, turned by 1° either way),
@@ -41,10 +43,13 @@ import time
 import cv2
 import numpy as np
 
+import pydantic
+import yaml
+
 from appliance.config import AppConfig
 from appliance.hardware.simulated import SimulatedWorld
 from appliance.interchange import nbis_engine
-from appliance.pipeline.evaluate import on_truth_grid, register_print, spacing_errors, truth_coverage
+from appliance.pipeline.evaluate import block_spacing_errors, on_truth_grid, register_print, truth_coverage
 from appliance.pipeline.quality import print_quality
 from appliance.pipeline.reconstruct import reconstruct
 from appliance.pipeline.ridges import PPI_500_MM, edge_fade
@@ -81,16 +86,18 @@ def pose_of(finger_id: int) -> dict[str, float]:
     }
 
 
-def capture_print(finger_id: int, size: str, surface: str = "reconstructed",
-                  rig: str = "as-built") -> tuple[np.ndarray | None, dict, SimulatedWorld]:
+def capture_print(finger_id: int, size: str, surface: str = "reconstructed", rig: str = "as-built",
+                  scene: dict | None = None) -> tuple[np.ndarray | None, dict, SimulatedWorld]:
     """The finger's print from a rendered and reconstructed capture on ``rig``
     (``calibrated_rig.RIGS``), or (``surface="truth"``) from the simulator's own normals
-    and depth, which leaves the unrolling's error alone."""
+    and depth, which leaves the unrolling's error alone; ``scene`` overrides simulator
+    settings (``SceneConfig``) of every finger."""
     width, height, pitch = SIZES[size]
     config = AppConfig(
         camera={"backend": "simulated", "width": width, "height": height, "bit_depth": 10},
         rig={"pixel_pitch_mm": pitch},
-        simulator={**finger_of(finger_id), "seed": finger_id, **pose_of(finger_id), **simulator_settings(rig)},
+        simulator={**finger_of(finger_id), "seed": finger_id, **pose_of(finger_id), **simulator_settings(rig),
+                   **(scene or {})},
     )
     world = SimulatedWorld.from_config(config)
     if surface == "truth":
@@ -117,8 +124,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--nfiq2-detail", action="store_true",
                         help="NFIQ 2 under imperceptible changes and its native measures, print against truth")
     parser.add_argument("--figure", metavar="PNG", help="write finger 1's print (largest size) beside its truth print")
+    parser.add_argument("--scene", action="append", default=[], metavar="KEY=VALUE",
+                        help="a simulator setting for every finger (repeatable), e.g. subsurface_blur_mm=0")
     add_rig_argument(parser)
     args = parser.parse_args(argv)
+    try:
+        scene = scene_overrides(args.scene)
+    except ValueError as error:
+        print(error, file=sys.stderr)
+        return 2
     if not nbis_engine.AVAILABLE:
         print(nbis_engine.UNAVAILABLE_REASON, file=sys.stderr)
         return 2
@@ -134,13 +148,30 @@ def main(argv: list[str] | None = None) -> int:
         print_truth_impostors(truth_minutiae, per_pair=args.per_finger)
         return 0
     rows = score_prints(ids, sizes, truths, truth_minutiae, surface=args.surface, detail=args.nfiq2_detail,
-                        figure=args.figure, rig=args.rig)
+                        figure=args.figure, rig=args.rig, scene=scene)
     print_tables(rows, sizes, per_finger=args.per_finger, fingers=len(ids))
     if args.nfiq2_detail:
         print_nfiq2_detail(rows, sizes)
     print_truth_impostors(truth_minutiae, per_pair=False)
     print(f"\n{len(rows)} prints in {time.perf_counter() - started:.0f} s")
     return 0
+
+
+def scene_overrides(settings: list[str]) -> dict:
+    """``KEY=VALUE`` simulator settings (values read as YAML scalars), checked against
+    ``SceneConfig``; ``ValueError`` names what is wrong."""
+    scene = {}
+    for setting in settings:
+        key, equals, value = setting.partition("=")
+        if not equals or not key.strip():
+            raise ValueError(f"--scene {setting!r}: expected KEY=VALUE, e.g. subsurface_blur_mm=0")
+        scene[key.strip()] = yaml.safe_load(value)
+    try:
+        AppConfig(simulator=scene)
+    except pydantic.ValidationError as error:
+        problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in error.errors())
+        raise ValueError(f"--scene: {problems}") from None
+    return scene
 
 
 def truth_prints(ids: list[int]) -> tuple[dict, dict]:
@@ -153,14 +184,14 @@ def truth_prints(ids: list[int]) -> tuple[dict, dict]:
 
 
 def score_prints(ids: list[int], sizes: list[str], truths: dict, truth_minutiae: dict, *, surface: str,
-                 detail: bool, figure: str | None = None, rig: str = "as-built") -> list[dict]:
+                 detail: bool, figure: str | None = None, rig: str = "as-built", scene: dict | None = None) -> list[dict]:
     """Every finger's print at every size, captured and scored (``score``): one row each.
     With ``figure``, the first finger's print at the last size is written there beside its
     truth print."""
     rows = []
     for size in sizes:
         for finger_id in ids:
-            image, figures, world = capture_print(finger_id, size, surface, rig)
+            image, figures, world = capture_print(finger_id, size, surface, rig, scene)
             rows.append(score(finger_id, size, image, figures, truths, truth_minutiae, detail=detail))
             if figure and finger_id == ids[0] and size == sizes[-1] and image is not None:
                 cv2.imwrite(figure, side_by_side(image, truths[finger_id]), [cv2.IMWRITE_PNG_COMPRESSION, 9])
@@ -245,11 +276,12 @@ def score(finger_id: int, size: str, image: np.ndarray | None, figures: dict, tr
         # A failure to acquire counts in every median and worst figure as the worst print
         # there is (as ISO/IEC 19795-1 counts it against a system's rates), not left out.
         row.update(minutiae=0, genuine=0, genuine_share=0.0, impostors=[], nfiq2=0, area_ratio=0.0, coverage=0.0,
-                   spacing_max_pct=float("nan"), spacing_median_pct=float("nan"))
+                   spacing_max_pct=float("nan"), spacing_median_pct=float("nan"), worst_block=None)
         return row
     probe = nbis_engine.minutiae(image)
     usable = image < 255
-    errors = np.abs(spacing_errors(image, usable, truth.image, truth.mask, pitch_mm=PPI_500_MM)) * 100
+    errors, centres = block_spacing_errors(image, usable, truth.image, truth.mask, pitch_mm=PPI_500_MM)
+    errors = np.abs(errors) * 100
     quality = print_quality(image, usable, pitch_mm=PPI_500_MM)
     print_nfiq2 = nbis_engine.nfiq2(image)
     if detail:
@@ -268,15 +300,27 @@ def score(finger_id: int, size: str, image: np.ndarray | None, figures: dict, tr
         coverage=truth_coverage(image, usable, truth.image, truth.mask, pitch_mm=PPI_500_MM),
         spacing_max_pct=float(errors.max()) if errors.size else float("nan"),
         spacing_median_pct=float(np.median(errors)) if errors.size else float("nan"),
+        worst_block=place_on_print(centres[int(np.argmax(errors))], usable) if errors.size else None,
     )
     row["genuine_share"] = row["genuine"] / max(row["self"], 1)
     return row
 
 
+def place_on_print(centre_px: np.ndarray, usable: np.ndarray) -> tuple[float, float]:
+    """Where a block centred at ``centre_px`` (row, column) lies on a print with skin at
+    ``usable``: mm below the print's top edge (the tip), and across it from -1 (its left
+    edge) to +1."""
+    rows, cols = np.flatnonzero(usable.any(axis=1)), np.flatnonzero(usable.any(axis=0))
+    half_width = max((cols[-1] - cols[0]) / 2.0, 1.0)
+    return (float((centre_px[0] - rows[0]) * PPI_500_MM),
+            float((centre_px[1] - (cols[0] + cols[-1]) / 2.0) / half_width))
+
+
 def print_tables(rows: list[dict], sizes: list[str], *, per_finger: bool, fingers: int) -> None:
     if per_finger:
         header = (f"{'finger':>6}{'MP':>5}{'minutiae':>10}{'truth':>7}{'genuine':>9}{'self':>6}{'share':>7}"
-                  f"{'max imp':>9}{'NFIQ2':>7}{'truth':>7}{'area':>7}{'covers':>8}{'spacing max %':>15}")
+                  f"{'max imp':>9}{'NFIQ2':>7}{'truth':>7}{'area':>7}{'covers':>8}{'spacing max %':>15}"
+                  f"{'at mm, across':>15}")
         print(header)
         print("-" * len(header))
         for r in rows:
@@ -285,7 +329,8 @@ def print_tables(rows: list[dict], sizes: list[str], *, per_finger: bool, finger
                 continue
             print(f"{r['finger']:>6}{r['size']:>5}{r['minutiae']:>10}{r['truth_minutiae']:>7}{r['genuine']:>9}"
                   f"{r['self']:>6}{r['genuine_share']:>7.2f}{max(r['impostors'], default=0):>9}{_int(r['nfiq2']):>7}"
-                  f"{_int(r['truth_nfiq2']):>7}{r['area_ratio']:>7.2f}{r['coverage']:>8.2f}{r['spacing_max_pct']:>15.2f}")
+                  f"{_int(r['truth_nfiq2']):>7}{r['area_ratio']:>7.2f}{r['coverage']:>8.2f}{r['spacing_max_pct']:>15.2f}"
+                  f"{_place(r['worst_block']):>15}")
         print()
     print(f"Prints of {fingers} simulated fingers against their rolled truth prints (medians over fingers; "
           "worst where it says so)")
@@ -368,6 +413,10 @@ def _median_drop(row: dict, prefix: str) -> float:
 def _median(rows: list[dict], key: str) -> float:
     values = [r[key] for r in rows if r.get(key) is not None]
     return statistics.median(values) if values else float("nan")
+
+
+def _place(place: tuple[float, float] | None) -> str:
+    return "-" if place is None else f"{place[0]:.1f}, {place[1]:+.2f}"
 
 
 def _int(value) -> str:

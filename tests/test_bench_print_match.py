@@ -29,3 +29,42 @@ def test_a_finger_without_a_print_counts_as_its_worst_in_the_summary(capsys):
     assert prints == 1 and worst_share == 0.0 and worst_cover == 0.0, summary
     # The worst NFIQ 2 drop is the whole truth print's score.
     assert int(summary[9]) == rows[1]["truth_nfiq2"]
+
+
+def test_the_worst_spacing_block_is_placed_where_the_print_is_wrong():
+    # Which block of a print misses its spacing tells a tip's error (the unrolling of a
+    # steep end) from a side's: here the top fifth of a truth print, the tip, is squeezed by
+    # 15 % along the finger, and the worst block must be found there, not just its figure.
+    import cv2
+    import numpy as np
+
+    from appliance.pipeline.ridges import PPI_500_MM
+
+    ids = [1, 2]
+    truths, truth_minutiae = truth_prints(ids)
+    truth = truths[1]
+    rows = np.flatnonzero(truth.mask.any(axis=1))
+    cut = rows[0] + (rows[-1] - rows[0]) // 5
+    squeezed = cv2.resize(truth.image[:cut], (truth.image.shape[1], int(round(cut * 0.85))),
+                          interpolation=cv2.INTER_AREA)
+    image = np.vstack([np.full((cut - squeezed.shape[0], truth.image.shape[1]), 255, np.uint8), squeezed,
+                       truth.image[cut:]])
+    row = score(1, "0.3", image, {}, truths, truth_minutiae)
+    below_top_mm, across = row["worst_block"]
+    assert row["spacing_max_pct"] > 4.0, row["spacing_max_pct"]
+    assert below_top_mm < (cut - rows[0]) * PPI_500_MM and -1.0 <= across <= 1.0, row["worst_block"]
+    untouched = score(1, "0.3", truth.image, {}, truths, truth_minutiae)
+    assert untouched["spacing_max_pct"] < 1.0, untouched["spacing_max_pct"]
+
+
+def test_scene_overrides_are_checked_against_the_simulator_settings():
+    from bench.print_match import scene_overrides
+
+    assert scene_overrides(["subsurface_blur_mm=0", "ridge_amplitude_mm = 0.03"]) == {
+        "subsurface_blur_mm": 0, "ridge_amplitude_mm": 0.03}
+    with pytest.raises(ValueError, match="subsurface_blurr_mm"):
+        scene_overrides(["subsurface_blurr_mm=0"])
+    with pytest.raises(ValueError, match="subsurface_blur_mm"):
+        scene_overrides(["subsurface_blur_mm=-1"])
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        scene_overrides(["subsurface_blur_mm"])

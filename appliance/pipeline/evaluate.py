@@ -164,15 +164,30 @@ def spacing_errors(
 ) -> np.ndarray:
     """Relative ridge-period error ``(B,)`` of every usable block of a print against the
     same block of the truth print (after ``register_print``), both measured alike."""
+    return block_spacing_errors(image, mask, truth_image, truth_mask, pitch_mm=pitch_mm)[0]
+
+
+def block_spacing_errors(
+    image: np.ndarray,
+    mask: np.ndarray,
+    truth_image: np.ndarray,
+    truth_mask: np.ndarray,
+    *,
+    pitch_mm: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``spacing_errors`` ``(B,)`` and the centre ``(B, 2)`` (row, column; print pixels) of
+    the block each was measured on: where on the finger a print's spacing goes wrong."""
     blocks = block_figures(image, mask, pitch_mm=pitch_mm)
-    rows, cols = register_print(image, mask, truth_image, truth_mask)
+    offset = np.array(register_print(image, mask, truth_image, truth_mask))
     usable = blocks.usable
-    truth = block_figures(truth_image, truth_mask, pitch_mm=pitch_mm,
-                          centres_px=blocks.centres_px[usable] + np.array([rows, cols]))
-    measured = dict(zip(map(tuple, blocks.centres_px[usable] + np.array([rows, cols])), blocks.period_mm[usable]))
+    truth = block_figures(truth_image, truth_mask, pitch_mm=pitch_mm, centres_px=blocks.centres_px[usable] + offset)
+    measured = dict(zip(map(tuple, blocks.centres_px[usable] + offset), blocks.period_mm[usable]))
     expected = truth.period_mm[truth.usable]
-    found = np.array([measured[tuple(c)] for c in truth.centres_px[truth.usable]])
-    return found / expected - 1.0 if expected.size else np.zeros(0)
+    centres = truth.centres_px[truth.usable]
+    if not expected.size:
+        return np.zeros(0), np.zeros((0, 2), int)
+    found = np.array([measured[tuple(c)] for c in centres])
+    return found / expected - 1.0, centres - offset
 
 
 def on_truth_grid(image: np.ndarray, mask: np.ndarray, truth_shape: tuple[int, int], offset: tuple[int, int]) -> np.ndarray:
