@@ -115,7 +115,8 @@ simulator:
   specular_strength: 0.35
   specular_shininess: 40.0
   cast_shadows: true
-  subsurface_blur_mm: 0.02
+  subsurface_blur_mm: 0.02  # light spreading under the skin, along it (sigma)
+  camera_blur_px: 0.5      # lens and pixel area (sigma, pixels)
   exposure_gain: 0.8
   ambient_level: 0.03
   full_well_electrons: 12000.0

@@ -224,7 +224,10 @@ class SceneConfig(Section):
     specular_strength: float = Field(0.35, ge=0, description="Peak specular over diffuse for white skin.")
     specular_shininess: float = Field(40.0, gt=1, description="Blinn-Phong exponent of the skin's oily lobe.")
     cast_shadows: bool = True
-    subsurface_blur_mm: float = Field(0.02, ge=0, description="Blur of diffuse light by subsurface scattering.")
+    subsurface_blur_mm: float = Field(
+        0.02, ge=0, description="Spread of diffuse light by subsurface scattering, along the skin (Gaussian sigma).")
+    camera_blur_px: float = Field(
+        0.5, ge=0, le=5, description="The camera's own blur, lens and pixel area together (Gaussian sigma, pixels).")
     exposure_gain: float = Field(0.8, gt=0, description="Full-scale fraction for a white surface facing an LED.")
     ambient_level: float = Field(0.03, ge=0, lt=1, description="Room light, as a fraction of full scale.")
     full_well_electrons: float = Field(12000.0, gt=0, description="Electrons at full scale (shot noise).")

@@ -64,7 +64,10 @@ def test_mask_keeps_the_steep_sides_up_to_the_rim(default_capture):
     world, _, _, _, result = default_capture
     moderate, steep = _kept_by_slope(result.mask, world)
     assert moderate > 0.999 and steep > 0.95  # Otsu's threshold alone kept 63 % of the steep skin
-    assert not (result.mask & ~world.surface.mask).any()
+    # Nothing of the background, but for pixels next to the finger's rim, where the camera's
+    # blur (half a pixel) mixes the two.
+    beside_rim = cv2.dilate(world.surface.mask.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    assert not (result.mask & ~beside_rim).any()
 
 
 def test_a_given_mask_in_pieces_gets_depth_everywhere_and_a_print(default_capture):

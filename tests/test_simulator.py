@@ -14,7 +14,7 @@ from appliance.interchange import nbis_engine
 from appliance.pipeline.quality import block_figures
 from appliance.simulation.finger import ROLLED_EDGE_FADE_MM, finger_pattern, make_finger, truth_print
 from appliance.simulation.ridge_pattern import RidgePattern, orientation_field, singular_bends
-from appliance.simulation.render import Led, cast_shadow, incident_light, surface_points_mm
+from appliance.simulation.render import Led, cast_shadow, incident_light, subsurface_blur, surface_points_mm
 from tests.conftest import deep_merge, SMALL_RIG, render_stack
 
 
@@ -193,8 +193,9 @@ def test_frames_show_ambient_noise_speculars_saturation_and_shadows():
 
 
 def test_specular_lobe_brightens_skin_beyond_lambertian():
-    matte = world({"simulator": {"reflectance": "lambertian"}})
-    shiny = world({"simulator": {"specular_strength": 0.6}})
+    # Without the camera's blur, which would spread the skin's highlights onto the background.
+    matte = world({"simulator": {"reflectance": "lambertian", "camera_blur_px": 0.0}})
+    shiny = world({"simulator": {"specular_strength": 0.6, "camera_blur_px": 0.0}})
     led = matte.leds[0]
     diffuse = matte._led_transport(0)
     glossy = shiny._led_transport(0)
@@ -269,3 +270,51 @@ def test_closing_the_simulated_camera_stops_working_out_the_light_and_reopening_
         assert time.monotonic() < deadline, sorted(world._transport)
         time.sleep(0.05)
     camera.close()
+
+
+def _spread_px(image: np.ndarray) -> tuple[float, float]:
+    """Standard deviations (pixels) of ``image``'s mass down its rows and across its columns."""
+    rows, cols = np.indices(image.shape)
+    total = image.sum()
+    centre = (rows * image).sum() / total, (cols * image).sum() / total
+    return (float(np.sqrt(((rows - centre[0]) ** 2 * image).sum() / total)),
+            float(np.sqrt(((cols - centre[1]) ** 2 * image).sum() / total)))
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 60.0, 75.0])
+def test_subsurface_light_spreads_along_the_skin_as_the_camera_sees_it(tilt_deg):
+    # The spread used to be the same in every image direction, so that on skin sloping 70°
+    # it covered three times as much skin across the slope as along it. On skin turned about
+    # the image's columns (normal in x-z) the camera now sees sigma down the columns and
+    # sigma * n_z across them.
+    sigma = 2.0
+    spot = np.zeros((61, 61))
+    spot[30, 30] = 1.0
+    tilt = np.radians(tilt_deg)
+    normals = np.broadcast_to([np.sin(tilt), 0.0, np.cos(tilt)], (61, 61, 3))
+    down, across = _spread_px(subsurface_blur(spot, normals, sigma))
+    assert down == pytest.approx(sigma, rel=0.05)
+    assert across == pytest.approx(sigma * np.cos(tilt), rel=0.12, abs=0.08)
+    # Turned about the rows instead, the two swap.
+    turned = np.broadcast_to([0.0, np.sin(tilt), np.cos(tilt)], (61, 61, 3))
+    down, across = _spread_px(subsurface_blur(spot, turned, sigma))
+    assert across == pytest.approx(sigma, rel=0.05)
+    assert down == pytest.approx(sigma * np.cos(tilt), rel=0.12, abs=0.08)
+
+
+def test_the_camera_blurs_what_it_images_and_its_truth_is_at_its_resolution():
+    sharp = world({"simulator": {"camera_blur_px": 0.0}})
+    blurred = world({"simulator": {"camera_blur_px": 1.5}})
+    np.testing.assert_allclose(blurred._led_transport(0), cv2.GaussianBlur(sharp._led_transport(0), (0, 0), 1.5),
+                               atol=1e-6)
+    skin = sharp.surface.mask
+    point, resolved = sharp.ground_truth()["normals"][skin], blurred.ground_truth()["normals"][skin]
+    np.testing.assert_allclose(point, sharp.surface.normals[skin], atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(resolved, axis=-1), 1.0, atol=1e-5)
+    # The ridges' tilts, finer than the blur, are what it takes from the truth.
+    smooth = sharp.surface.smooth_normals[skin]
+
+    def off_smooth_deg(normals: np.ndarray) -> float:
+        return float(np.degrees(np.arccos(np.clip((normals * smooth).sum(axis=-1), -1, 1))).mean())
+
+    assert off_smooth_deg(resolved) < 0.8 * off_smooth_deg(point)

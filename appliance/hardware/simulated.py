@@ -19,7 +19,7 @@ from appliance.errors import BadInput, CameraTimeout
 from appliance.hardware.interfaces import Camera, Frame, LedController, monotonic_s
 from appliance.simulation.finger import FingerSurface, TruthPrint, finger_pattern, make_finger, truth_print
 from appliance.simulation.motion import apply_pose, pose_at
-from appliance.simulation.render import Led, ambient_radiance, expose, light_transport
+from appliance.simulation.render import Led, ambient_radiance, camera_resolved, expose, light_transport
 
 
 def rig_leds(config: AppConfig) -> list[Led]:
@@ -185,9 +185,12 @@ class SimulatedWorld:
         return truth_print(self.scene, self.surface.pattern)
 
     def ground_truth(self) -> dict[str, np.ndarray]:
+        """The finger as the camera can resolve it: depth (mm) and albedo at its pixels,
+        normals at the camera's resolution (``camera_resolved``), NaN off ``mask``."""
         surface = self.surface
         mask = surface.mask
-        normals = np.where(mask[..., None], surface.normals, np.nan).astype(np.float32)
+        normals = camera_resolved(surface.normals, mask, self.scene.camera_blur_px)
+        normals = np.where(mask[..., None], normals, np.nan).astype(np.float32)
         depth = np.where(mask, surface.height_mm, np.nan).astype(np.float32)
         return {"normals": normals, "depth": depth, "mask": mask, "albedo": surface.albedo.astype(np.float32)}
 

@@ -422,7 +422,7 @@ def _scaled_condition(hessian: np.ndarray, held: np.ndarray) -> np.ndarray:
     """Condition number (M,) of the Jacobi-scaled Hessian of the unknowns not held;
     inf where it is not positive definite."""
     eigenvalues = np.linalg.eigvalsh(_jacobi_scaled(_reduced(np.zeros(hessian.shape[:2]), hessian, held)[1])[0])
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # no positive eigenvalue: inf below
         return np.where(eigenvalues[:, 0] > 0.0, eigenvalues[:, -1] / eigenvalues[:, 0], np.inf)
 
 

@@ -72,6 +72,11 @@ class Surface:
     def shape(self) -> tuple[int, int]:
         return self.height_mm.shape  # type: ignore[return-value]
 
+    @property
+    def shape_normals(self) -> np.ndarray:
+        """``(H, W, 3)``: the normals of the surface's shape, without fine relief."""
+        return self.normals
+
 
 @dataclasses.dataclass(frozen=True)
 class FingerSurface(Surface):
@@ -93,6 +98,10 @@ class FingerSurface(Surface):
     relief: np.ndarray
     smooth_normals: np.ndarray
     pattern: RidgePattern
+
+    @property
+    def shape_normals(self) -> np.ndarray:
+        return self.smooth_normals
 
 
 @dataclasses.dataclass(frozen=True)

@@ -147,8 +147,10 @@ def light_transport(surface: Surface, led: Led, scene: SceneConfig) -> np.ndarra
     Lambertian diffuse term, plus with ``reflectance`` hk the HK model's epidermal single
     scattering (both blurred by subsurface scattering), a Blinn-Phong specular lobe of the
     skin's oil film, the LED's mirror image where the surface has a
-    ``mirror_reflectance``, attached and cast shadows. Radiance is in units where a
-    white Lambertian surface facing a distant LED of intensity 1 gives 1.
+    ``mirror_reflectance``, attached and cast shadows; all as the camera images it, through
+    its lens and over its pixels' area (``camera_blur_px``; the surface itself is sampled
+    at one point per pixel). Radiance is in units where a white Lambertian
+    surface facing a distant LED of intensity 1 gives 1.
     """
     points = surface_points_mm(surface)
     light, irradiance = incident_light(points, led)
@@ -160,8 +162,7 @@ def light_transport(surface: Surface, led: Led, scene: SceneConfig) -> np.ndarra
     if scene.reflectance.startswith("hk"):
         diffuse = diffuse + epidermal_single_scattering(surface, light, scene) * irradiance * lit
     if scene.subsurface_blur_mm > 0:
-        sigma_px = scene.subsurface_blur_mm / surface.pixel_pitch_mm
-        diffuse = cv2.GaussianBlur(diffuse.astype(np.float32), (0, 0), sigma_px).astype(float)
+        diffuse = subsurface_blur(diffuse, surface.shape_normals, scene.subsurface_blur_mm / surface.pixel_pitch_mm)
     radiance = diffuse
     if scene.reflectance.endswith("+specular") and scene.specular_strength > 0:
         half = light + VIEW
@@ -172,7 +173,75 @@ def light_transport(surface: Surface, led: Led, scene: SceneConfig) -> np.ndarra
         radiance = radiance + specular * surface.mask
     if surface.mirror_reflectance is not None:
         radiance = radiance + mirror_reflection(surface, led, points, light, irradiance) * lit
-    return radiance.astype(np.float32)
+    radiance = radiance.astype(np.float32)
+    if scene.camera_blur_px > 0:
+        radiance = cv2.GaussianBlur(radiance, (0, 0), scene.camera_blur_px)
+    return radiance
+
+
+# Where the skin turns further from the camera than this, its blur across the slope is
+# taken as this narrow: a line of zero width would leave the remapping nothing to sample.
+_MIN_BLUR_NZ = 0.05
+# Gauss-Hermite nodes and weights: five samples of a line reproduce a Gaussian blur along
+# it (its moments up to the ninth).
+_LINE_NODES, _LINE_WEIGHTS = np.polynomial.hermite_e.hermegauss(5)
+_LINE_WEIGHTS = _LINE_WEIGHTS / _LINE_WEIGHTS.sum()
+# Widths of the isotropic blurs (shares of sigma) between which each pixel's own is interpolated.
+_BLUR_LEVELS = np.linspace(0.0, 1.0, 5)
+
+
+def subsurface_blur(diffuse: np.ndarray, normals: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Diffuse radiance ``(H, W)`` spread by subsurface scattering, float64.
+
+    Light diffuses through the skin over ``sigma_px`` (the Gaussian's sigma, in pixels of
+    the reference plane) *along the skin*, so the camera sees that spread foreshortened:
+    ``sigma`` along the level direction of the surface, ``sigma * n_z`` across its slope.
+    A blur of the image alike in every direction would spread the steep sides' ridges over
+    three times as much skin at 70 degrees, and bias the normals found there towards the
+    camera by a degree. The covariance ``sigma^2 (I - m m^T)`` (``m`` the normal's image-plane
+    part, of ``normals`` (H, W, 3): the smooth surface's, not the ridges') is an isotropic
+    blur of ``sigma * n_z`` (interpolated between a few) followed by one along the level
+    direction of ``sigma * |m|`` (five samples along it).
+    """
+    image = diffuse.astype(np.float32)
+    nz = np.clip(normals[..., 2], _MIN_BLUR_NZ, 1.0).astype(np.float32)
+    # Each pixel's place among the levels; its share of a level falls linearly to 0 a level away.
+    position = nz * np.float32(len(_BLUR_LEVELS) - 1)
+    isotropic = np.zeros_like(image)
+    for index, level in enumerate(_BLUR_LEVELS):
+        share = np.clip(1 - np.abs(position - np.float32(index)), 0, 1)
+        isotropic += share * (image if level == 0 else cv2.GaussianBlur(image, (0, 0), float(level * sigma_px)))
+    # The level direction in (column, row) order (the image's rows run down, y up): across
+    # the image-plane normal (n_x, -n_y).
+    slope = np.hypot(normals[..., 0], normals[..., 1])
+    along = np.float32(sigma_px) * np.sqrt(np.clip(1 - nz.astype(float) ** 2, 0, None)).astype(np.float32)
+    safe = np.where(slope > 0, slope, 1.0)
+    step_col = (along * (normals[..., 1] / safe)).astype(np.float32)
+    step_row = (along * (normals[..., 0] / safe)).astype(np.float32)
+    rows, cols = np.indices(image.shape, dtype=np.float32)
+    blurred = np.zeros_like(image)
+    for node, weight in zip(_LINE_NODES, _LINE_WEIGHTS):
+        sampled = cv2.remap(isotropic, cols + np.float32(node) * step_col, rows + np.float32(node) * step_row,
+                            interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        blurred += np.float32(weight) * sampled
+    return blurred.astype(float)
+
+
+def camera_resolved(normals: np.ndarray, mask: np.ndarray, blur_px: float) -> np.ndarray:
+    """Unit normals ``(H, W, 3)`` float64 as a camera blurred by ``blur_px`` (Gaussian
+    sigma, pixels) can resolve them: the mean direction over its blur, of the surface on
+    ``mask`` (H, W) only (the background beyond the finger's rim is no part of its shape).
+
+    A pixel's radiance is the blur of ``rho n . l``, linear in the normal, so this is what
+    an ideal photometric stereo recovers; ridge detail finer than the blur is no one's to
+    find, and a figure against the normals at single points would count it as error.
+    """
+    if blur_px <= 0:
+        return normals
+    inside = (normals * mask[..., None]).astype(np.float32)
+    blurred = cv2.GaussianBlur(inside, (0, 0), blur_px).astype(float)
+    length = np.linalg.norm(blurred, axis=-1, keepdims=True)
+    return np.where(length > 0, blurred / np.where(length > 0, length, 1.0), normals)
 
 
 def epidermal_single_scattering(surface: Surface, light: np.ndarray, scene: SceneConfig) -> np.ndarray:
