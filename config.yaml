@@ -121,6 +121,7 @@ simulator:
   ambient_level: 0.03
   full_well_electrons: 12000.0
   read_noise_electrons: 6.0
+  tremor_mm: 0.0           # sideways shake between frames (sigma per axis); about 0.01-0.05 held in the air
   motion: null             # a scripted finger for trying guidance and auto-capture, e.g.
   #   keyframes:             # offsets from the rest pose, mm (x right, y up, z toward the camera)
   #     - {at_s: 0, x_mm: 20}  # out of view: no_finger

@@ -234,6 +234,10 @@ class SceneConfig(Section):
     read_noise_electrons: float = Field(6.0, ge=0, description="Read noise per pixel in electrons.")
     motion: FingerMotionConfig | None = Field(
         None, description="A scripted finger that moves (enters, drifts, settles); null keeps it at rest.")
+    tremor_mm: float = Field(
+        0.0, ge=0, le=1, description="The finger's tremor: standard deviation of its sideways offset from rest "
+        "along each image axis, drawn afresh for every frame (a finger held in the air shakes by about 0.01-0.05); "
+        "0 holds it still.")
     # 0 is the rig exactly as designed, which is what an uncalibrated pipeline assumes; the
     # benches build it with errors and calibrate it, as a real rig must be.
     led_position_error_mm: float = Field(

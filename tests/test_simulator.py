@@ -318,3 +318,20 @@ def test_the_camera_blurs_what_it_images_and_its_truth_is_at_its_resolution():
         return float(np.degrees(np.arccos(np.clip((normals * smooth).sum(axis=-1), -1, 1))).mean())
 
     assert off_smooth_deg(resolved) < 0.8 * off_smooth_deg(point)
+
+
+def test_a_trembling_finger_moves_between_frames_and_a_still_one_does_not():
+    def shifts_px(tremor_mm: float) -> np.ndarray:
+        sim = world({"simulator": {"tremor_mm": tremor_mm}})
+        sim.set_led(1, 1.0)
+        frames = [sim.render().astype(np.float32) for _ in range(9)]
+        return np.array([cv2.phaseCorrelate(frames[0], frame)[0] for frame in frames[1:]])
+
+    pitch_mm = AppConfig(**SMALL_RIG).rig.pixel_pitch_mm
+    assert np.abs(shifts_px(0.0)).max() < 0.05
+    trembling = shifts_px(0.1)
+    # Each frame's offset is drawn afresh (sigma 0.1 mm per axis), so two frames' offsets
+    # differ by sigma * sqrt(2) per axis.
+    spread_mm = float(np.sqrt(np.mean((trembling - trembling.mean(axis=0)) ** 2))) * pitch_mm
+    assert 0.05 < spread_mm < 0.3, spread_mm
+    np.testing.assert_allclose(shifts_px(0.1), trembling)  # the same seed, the same shake

@@ -8,6 +8,7 @@ whoever writes the capture folder through ``Camera.ground_truth``.
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import threading
 import time
 from typing import Any
@@ -18,7 +19,7 @@ from appliance.config import AppConfig, SceneConfig
 from appliance.errors import BadInput, CameraTimeout
 from appliance.hardware.interfaces import Camera, Frame, LedController, monotonic_s
 from appliance.simulation.finger import FingerSurface, TruthPrint, finger_pattern, make_finger, truth_print
-from appliance.simulation.motion import apply_pose, pose_at
+from appliance.simulation.motion import PoseOffset, apply_pose, pose_at
 from appliance.simulation.render import Led, ambient_radiance, camera_resolved, expose, light_transport
 
 
@@ -65,6 +66,7 @@ class SimulatedWorld:
         self.driven = False  # set by the simulated controller that switches these LEDs
         self._lock = threading.Lock()
         self._rng = np.random.default_rng(scene.seed + 1)
+        self._tremor_rng = np.random.default_rng([scene.seed, 7])  # apart: noise stays as it was
         self._surface: FingerSurface | None = None
         # Growing the finger's ridge pattern takes about a second: start at once, in the
         # background, so that the first frame of the first capture does not wait for it all.
@@ -157,15 +159,21 @@ class SimulatedWorld:
         return self._composed[1]
 
     def _posed(self, light: np.ndarray) -> np.ndarray:
-        """The light with the scripted finger where the script has it now (at rest without one)."""
-        motion = self.scene.motion
-        if motion is None:
-            return light
-        now = time.monotonic()
-        if self._motion_origin_s is None:
-            self._motion_origin_s = now
-        pose = pose_at(motion, now - self._motion_origin_s)
-        return apply_pose(light, pose, pixel_pitch_mm=self.pixel_pitch_mm, motion=motion)
+        """The light with the finger where it is for this frame: where the script has it
+        now (at rest without one), moved by the tremor's own offset for the frame."""
+        motion, tremor = self.scene.motion, self.scene.tremor_mm
+        pose = PoseOffset()
+        if motion is not None:
+            now = time.monotonic()
+            if self._motion_origin_s is None:
+                self._motion_origin_s = now
+            pose = pose_at(motion, now - self._motion_origin_s)
+        if tremor > 0:
+            shake_x, shake_y = self._tremor_rng.normal(0.0, tremor, 2)
+            pose = dataclasses.replace(pose, x_mm=pose.x_mm + shake_x, y_mm=pose.y_mm + shake_y)
+        return apply_pose(light, pose, pixel_pitch_mm=self.pixel_pitch_mm,
+                          magnification_per_mm=motion.magnification_per_mm if motion else 0.0,
+                          defocus_px_per_mm=motion.defocus_px_per_mm if motion else 0.0)
 
     def render_sequence(self) -> tuple[np.ndarray, np.ndarray]:
         """Ambient frame ``(H, W)`` and one frame per LED ``(K, H, W)`` at full level,

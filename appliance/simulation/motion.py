@@ -39,7 +39,8 @@ def pose_at(motion: FingerMotionConfig, elapsed_s: float) -> PoseOffset:
 
 
 def apply_pose(
-    radiance: np.ndarray, pose: PoseOffset, *, pixel_pitch_mm: float, motion: FingerMotionConfig
+    radiance: np.ndarray, pose: PoseOffset, *, pixel_pitch_mm: float, magnification_per_mm: float = 0.0,
+    defocus_px_per_mm: float = 0.0,
 ) -> np.ndarray:
     """``radiance`` ``(H, W)`` float32 as seen with the finger at ``pose``, ``(H, W)`` float32.
 
@@ -50,7 +51,7 @@ def apply_pose(
     if pose == PoseOffset():
         return radiance
     rows, cols = radiance.shape
-    scale = 1.0 + pose.z_mm * motion.magnification_per_mm
+    scale = 1.0 + pose.z_mm * magnification_per_mm
     centre_col, centre_row = (cols - 1) / 2.0, (rows - 1) / 2.0
     shift_col, shift_row = pose.x_mm / pixel_pitch_mm, -pose.y_mm / pixel_pitch_mm
     matrix = np.array([
@@ -58,7 +59,7 @@ def apply_pose(
         [0.0, scale, centre_row * (1 - scale) + shift_row],
     ])
     moved = cv2.warpAffine(radiance, matrix, (cols, rows), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    sigma_px = abs(pose.z_mm) * motion.defocus_px_per_mm
+    sigma_px = abs(pose.z_mm) * defocus_px_per_mm
     if sigma_px >= MIN_DEFOCUS_PX:
         moved = cv2.GaussianBlur(moved, (0, 0), sigma_px)
     return moved
