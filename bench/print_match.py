@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     started = time.perf_counter()
     ids = [int(part) for part in args.ids.split(",")] if args.ids else list(range(1, args.fingers + 1))
-    truths, truth_minutiae = truth_prints(ids)
+    truths, truth_minutiae = truth_prints(ids, scene)
     if args.truths_only:
         print_truth_impostors(truth_minutiae, per_pair=args.per_finger)
         return 0
@@ -157,14 +157,21 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+# Each finger's own: its id names it (and its truth print), and seeds its sensor noise.
+FINGER_KEYS = ("finger_id", "seed")
+
+
 def scene_overrides(settings: list[str]) -> dict:
     """``KEY=VALUE`` simulator settings (values read as YAML scalars), checked against
-    ``SceneConfig``; ``ValueError`` names what is wrong."""
+    ``SceneConfig``; ``ValueError`` names what is wrong. A finger's identity and seed
+    (``FINGER_KEYS``) are its own, not the scene's."""
     scene = {}
     for setting in settings:
         key, equals, value = setting.partition("=")
         if not equals or not key.strip():
             raise ValueError(f"--scene {setting!r}: expected KEY=VALUE, e.g. subsurface_blur_mm=0")
+        if key.strip() in FINGER_KEYS:
+            raise ValueError(f"--scene {key.strip()}: every finger has its own (choose fingers with --ids)")
         scene[key.strip()] = yaml.safe_load(value)
     try:
         AppConfig(simulator=scene)
@@ -174,11 +181,13 @@ def scene_overrides(settings: list[str]) -> dict:
     return scene
 
 
-def truth_prints(ids: list[int]) -> tuple[dict, dict]:
+def truth_prints(ids: list[int], scene: dict | None = None) -> tuple[dict, dict]:
     """Each finger's rolled truth print (it depends on the finger, not on its pose) and its
-    MINDTCT minutiae, by finger id: all made before any print is scored, so that every
-    print meets every other finger's truth print whatever the order of the fingers."""
-    truths = {finger_id: SimulatedWorld.from_config(AppConfig(simulator=finger_of(finger_id))).truth_print()
+    MINDTCT minutiae, by finger id, in the scene of its captures (``scene``, which may
+    change the finger: its size, its ridges): all made before any print is scored, so that
+    every print meets every other finger's truth print whatever the order of the fingers."""
+    truths = {finger_id: SimulatedWorld.from_config(
+                  AppConfig(simulator={**finger_of(finger_id), **(scene or {})})).truth_print()
               for finger_id in ids}
     return truths, {finger_id: nbis_engine.minutiae(truth.image) for finger_id, truth in truths.items()}
 

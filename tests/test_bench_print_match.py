@@ -68,3 +68,14 @@ def test_scene_overrides_are_checked_against_the_simulator_settings():
         scene_overrides(["subsurface_blur_mm=-1"])
     with pytest.raises(ValueError, match="KEY=VALUE"):
         scene_overrides(["subsurface_blur_mm"])
+    for own in ("finger_id=3", "seed=5"):  # each finger's, and its truth print's
+        with pytest.raises(ValueError, match="every finger has its own"):
+            scene_overrides([own])
+
+
+def test_a_scene_that_changes_the_finger_changes_its_truth_print_too():
+    # A capture on wider ridges scored against the truth print of the default ones would
+    # count the scene's change as the print's error.
+    plain, _ = truth_prints([1])
+    wide, _ = truth_prints([1], {"ridge_period_range_mm": [0.6, 0.7]})
+    assert wide[1].image.shape != plain[1].image.shape or not (wide[1].image == plain[1].image).all()

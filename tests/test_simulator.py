@@ -14,7 +14,8 @@ from appliance.interchange import nbis_engine
 from appliance.pipeline.quality import block_figures
 from appliance.simulation.finger import ROLLED_EDGE_FADE_MM, finger_pattern, make_finger, truth_print
 from appliance.simulation.ridge_pattern import RidgePattern, orientation_field, singular_bends
-from appliance.simulation.render import Led, cast_shadow, incident_light, subsurface_blur, surface_points_mm
+from appliance.simulation.render import (Led, camera_resolved, cast_shadow, incident_light, subsurface_blur,
+                                        surface_points_mm)
 from tests.conftest import deep_merge, SMALL_RIG, render_stack
 
 
@@ -302,6 +303,25 @@ def test_subsurface_light_spreads_along_the_skin_as_the_camera_sees_it(tilt_deg)
     assert down == pytest.approx(sigma * np.cos(tilt), rel=0.12, abs=0.08)
 
 
+@pytest.mark.parametrize("n_z", [0.2, 0.45, 0.7])
+def test_subsurface_spread_follows_the_slope_in_any_direction(n_z):
+    # Sloping towards +x and +y at once (azimuth 30°), between the blur levels: the spread's
+    # covariance in (row, column) must be sigma^2 (I - m m^T) with m = (-n_y, n_x), rows
+    # running down against y. The opposite sign of its off-diagonal would be the level
+    # direction mirrored, which a slope along x or y alone cannot show.
+    sigma = 3.0
+    spot = np.zeros((81, 81))
+    spot[40, 40] = 1.0
+    m = np.sqrt(1 - n_z**2) * np.array([np.cos(np.radians(30)), np.sin(np.radians(30))])
+    normals = np.broadcast_to([m[0], m[1], n_z], (81, 81, 3))
+    spread = subsurface_blur(spot, normals, sigma)
+    rows, cols = np.indices(spread.shape) - 40.0
+    measured = np.array([[(spread * rows * rows).sum(), (spread * rows * cols).sum()],
+                         [(spread * rows * cols).sum(), (spread * cols * cols).sum()]]) / spread.sum()
+    in_image = np.array([-m[1], m[0]])  # (row, column) of the image-plane normal
+    np.testing.assert_allclose(measured, sigma**2 * (np.eye(2) - np.outer(in_image, in_image)), atol=0.35)
+
+
 def test_the_camera_blurs_what_it_images_and_its_truth_is_at_its_resolution():
     sharp = world({"simulator": {"camera_blur_px": 0.0}})
     blurred = world({"simulator": {"camera_blur_px": 1.5}})
@@ -318,6 +338,17 @@ def test_the_camera_blurs_what_it_images_and_its_truth_is_at_its_resolution():
         return float(np.degrees(np.arccos(np.clip((normals * smooth).sum(axis=-1), -1, 1))).mean())
 
     assert off_smooth_deg(resolved) < 0.8 * off_smooth_deg(point)
+    # The rim's truth is the finger's alone: the background's flat normal beyond it is no
+    # part of the blur (with it, the rim would lean 15° nearer the camera than its smooth
+    # surface, not 6°: the blur's skin there is all on one side, less steep).
+    rim = skin & ~cv2.erode(skin.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    smooth_tilt = np.degrees(np.arccos(sharp.surface.smooth_normals[..., 2]))
+
+    def rim_lean_deg(normals: np.ndarray) -> float:
+        return float(np.median(smooth_tilt[rim] - np.degrees(np.arccos(np.clip(normals[..., 2][rim], -1, 1)))))
+
+    with_background = camera_resolved(sharp.surface.normals, sharp.surface.albedo, np.ones_like(skin), 1.5)
+    assert rim_lean_deg(blurred.ground_truth()["normals"]) < 0.5 * rim_lean_deg(with_background)
 
 
 def test_a_trembling_finger_moves_between_frames_and_a_still_one_does_not():
@@ -330,8 +361,8 @@ def test_a_trembling_finger_moves_between_frames_and_a_still_one_does_not():
     pitch_mm = AppConfig(**SMALL_RIG).rig.pixel_pitch_mm
     assert np.abs(shifts_px(0.0)).max() < 0.05
     trembling = shifts_px(0.1)
-    # Each frame's offset is drawn afresh (sigma 0.1 mm per axis), so two frames' offsets
-    # differ by sigma * sqrt(2) per axis.
+    # Each frame's offset is drawn afresh (sigma 0.1 mm per axis): their spread about their
+    # mean is about sigma.
     spread_mm = float(np.sqrt(np.mean((trembling - trembling.mean(axis=0)) ** 2))) * pitch_mm
     assert 0.05 < spread_mm < 0.3, spread_mm
     np.testing.assert_allclose(shifts_px(0.1), trembling)  # the same seed, the same shake

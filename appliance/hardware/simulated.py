@@ -197,7 +197,7 @@ class SimulatedWorld:
         normals at the camera's resolution (``camera_resolved``), NaN off ``mask``."""
         surface = self.surface
         mask = surface.mask
-        normals = camera_resolved(surface.normals, mask, self.scene.camera_blur_px)
+        normals = camera_resolved(surface.normals, surface.albedo, mask, self.scene.camera_blur_px)
         normals = np.where(mask[..., None], normals, np.nan).astype(np.float32)
         depth = np.where(mask, surface.height_mm, np.nan).astype(np.float32)
         return {"normals": normals, "depth": depth, "mask": mask, "albedo": surface.albedo.astype(np.float32)}

@@ -186,8 +186,9 @@ _MIN_BLUR_NZ = 0.05
 # it (its moments up to the ninth).
 _LINE_NODES, _LINE_WEIGHTS = np.polynomial.hermite_e.hermegauss(5)
 _LINE_WEIGHTS = _LINE_WEIGHTS / _LINE_WEIGHTS.sum()
-# Widths of the isotropic blurs (shares of sigma) between which each pixel's own is interpolated.
-_BLUR_LEVELS = np.linspace(0.0, 1.0, 5)
+# Variances of the isotropic blurs (shares of sigma^2) between which each pixel's own is
+# interpolated: a blend of two blurred images has the blend of their variances.
+_BLUR_VARIANCES = np.linspace(0.0, 1.0, 5)
 
 
 def subsurface_blur(diffuse: np.ndarray, normals: np.ndarray, sigma_px: float) -> np.ndarray:
@@ -200,17 +201,18 @@ def subsurface_blur(diffuse: np.ndarray, normals: np.ndarray, sigma_px: float) -
     three times as much skin at 70 degrees, and bias the normals found there towards the
     camera by a degree. The covariance ``sigma^2 (I - m m^T)`` (``m`` the normal's image-plane
     part, of ``normals`` (H, W, 3): the smooth surface's, not the ridges') is an isotropic
-    blur of ``sigma * n_z`` (interpolated between a few) followed by one along the level
-    direction of ``sigma * |m|`` (five samples along it).
+    blur of ``sigma * n_z`` (interpolated in variance between a few) followed by one along
+    the level direction of ``sigma * |m|`` (five samples along it).
     """
     image = diffuse.astype(np.float32)
     nz = np.clip(normals[..., 2], _MIN_BLUR_NZ, 1.0).astype(np.float32)
-    # Each pixel's place among the levels; its share of a level falls linearly to 0 a level away.
-    position = nz * np.float32(len(_BLUR_LEVELS) - 1)
+    # Each pixel's place among the variances; its share of one falls linearly to 0 a step away.
+    position = nz**2 * np.float32(len(_BLUR_VARIANCES) - 1)
     isotropic = np.zeros_like(image)
-    for index, level in enumerate(_BLUR_LEVELS):
+    for index, variance in enumerate(_BLUR_VARIANCES):
         share = np.clip(1 - np.abs(position - np.float32(index)), 0, 1)
-        isotropic += share * (image if level == 0 else cv2.GaussianBlur(image, (0, 0), float(level * sigma_px)))
+        blurred = image if variance == 0 else cv2.GaussianBlur(image, (0, 0), float(np.sqrt(variance) * sigma_px))
+        isotropic += share * blurred
     # The level direction in (column, row) order (the image's rows run down, y up): across
     # the image-plane normal (n_x, -n_y).
     slope = np.hypot(normals[..., 0], normals[..., 1])
@@ -227,18 +229,19 @@ def subsurface_blur(diffuse: np.ndarray, normals: np.ndarray, sigma_px: float) -
     return blurred.astype(float)
 
 
-def camera_resolved(normals: np.ndarray, mask: np.ndarray, blur_px: float) -> np.ndarray:
+def camera_resolved(normals: np.ndarray, albedo: np.ndarray, mask: np.ndarray, blur_px: float) -> np.ndarray:
     """Unit normals ``(H, W, 3)`` float64 as a camera blurred by ``blur_px`` (Gaussian
-    sigma, pixels) can resolve them: the mean direction over its blur, of the surface on
-    ``mask`` (H, W) only (the background beyond the finger's rim is no part of its shape).
+    sigma, pixels) can resolve them: the direction of the blur of ``albedo * normals``
+    (``(H, W)``, ``(H, W, 3)``), of the surface on ``mask`` (H, W) only (the background
+    beyond the finger's rim is no part of its shape).
 
-    A pixel's radiance is the blur of ``rho n . l``, linear in the normal, so this is what
+    A pixel's radiance is the blur of ``rho n . l``, linear in ``rho n``, so this is what
     an ideal photometric stereo recovers; ridge detail finer than the blur is no one's to
     find, and a figure against the normals at single points would count it as error.
     """
     if blur_px <= 0:
         return normals
-    inside = (normals * mask[..., None]).astype(np.float32)
+    inside = (normals * (albedo * mask)[..., None]).astype(np.float32)
     blurred = cv2.GaussianBlur(inside, (0, 0), blur_px).astype(float)
     length = np.linalg.norm(blurred, axis=-1, keepdims=True)
     return np.where(length > 0, blurred / np.where(length > 0, length, 1.0), normals)
