@@ -13,7 +13,7 @@ api:
   max_event_clients: 256   # GET /v1/events clients at once; more get 429
   download_slots: 4        # file downloads built (in memory) and sent at once; the others wait
   download_wait_s: 30      # ... this long, then get 503 downloads_busy with Retry-After
-  download_send_timeout_s: 30  # a download client slower than this per chunk (+1 s per 100 kB) is dropped
+  download_send_timeout_s: 30  # a download's whole answer must arrive within this (+1 s per 100 kB), or it is cut
   session_hours: 12        # a browser login (HttpOnly cookie) lasts this long, and ends with the daemon
 
 store:

@@ -96,8 +96,8 @@ class ApiConfig(Section):
         30.0, gt=0, le=600, description="A download waits this long for a slot, then gets 503 with Retry-After."
     )
     download_send_timeout_s: float = Field(
-        30.0, gt=0, le=600, description="A download client that takes longer for one chunk (plus 1 s per 100 kB) "
-        "is dropped, freeing its slot."
+        30.0, gt=0, le=600, description="A download's whole answer must reach its client within this (plus 1 s per "
+        "100 kB), or the connection is cut, freeing its slot."
     )
 
 
@@ -792,7 +792,9 @@ def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]
     return merged
 
 
-def _describe(error: dict[str, Any]) -> str:
+def describe_problem(error: dict[str, Any]) -> str:
+    """One of a ``ValidationError``'s errors as a line naming the key, its value and what
+    is wrong with it."""
     key = ".".join(str(part) for part in error["loc"]) or "(top level)"
     if error["type"] == "extra_forbidden":
         return f"{key}: unknown key"
@@ -827,7 +829,7 @@ def load_config(explicit: str | os.PathLike[str] | None = None) -> tuple[AppConf
     try:
         config = AppConfig(**data)
     except ValidationError as exc:
-        problems = "\n  ".join(_describe(e) + _set_by_environment(e["loc"], set_by) for e in exc.errors())
+        problems = "\n  ".join(describe_problem(e) + _set_by_environment(e["loc"], set_by) for e in exc.errors())
         raise ConfigError(f"{source}: invalid configuration:\n  {problems}") from None
     return config, source
 

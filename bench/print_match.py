@@ -42,11 +42,10 @@ import time
 
 import cv2
 import numpy as np
-
 import pydantic
 import yaml
 
-from appliance.config import AppConfig
+from appliance.config import AppConfig, describe_problem
 from appliance.hardware.simulated import SimulatedWorld
 from appliance.interchange import nbis_engine
 from appliance.pipeline.evaluate import block_spacing_errors, on_truth_grid, register_print, truth_coverage
@@ -168,16 +167,16 @@ def scene_overrides(settings: list[str]) -> dict:
     scene = {}
     for setting in settings:
         key, equals, value = setting.partition("=")
-        if not equals or not key.strip():
+        key = key.strip()
+        if not equals or not key:
             raise ValueError(f"--scene {setting!r}: expected KEY=VALUE, e.g. subsurface_blur_mm=0")
-        if key.strip() in FINGER_KEYS:
-            raise ValueError(f"--scene {key.strip()}: every finger has its own (choose fingers with --ids)")
-        scene[key.strip()] = yaml.safe_load(value)
+        if key in FINGER_KEYS:
+            raise ValueError(f"--scene {key}: every finger has its own (choose fingers with --ids)")
+        scene[key] = yaml.safe_load(value)
     try:
         AppConfig(simulator=scene)
     except pydantic.ValidationError as error:
-        problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in error.errors())
-        raise ValueError(f"--scene: {problems}") from None
+        raise ValueError("--scene: " + "; ".join(map(describe_problem, error.errors()))) from None
     return scene
 
 

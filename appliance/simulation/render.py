@@ -213,13 +213,10 @@ def subsurface_blur(diffuse: np.ndarray, normals: np.ndarray, sigma_px: float) -
         share = np.clip(1 - np.abs(position - np.float32(index)), 0, 1)
         blurred = image if variance == 0 else cv2.GaussianBlur(image, (0, 0), float(np.sqrt(variance) * sigma_px))
         isotropic += share * blurred
-    # The level direction in (column, row) order (the image's rows run down, y up): across
-    # the image-plane normal (n_x, -n_y).
-    slope = np.hypot(normals[..., 0], normals[..., 1])
-    along = np.float32(sigma_px) * np.sqrt(np.clip(1 - nz.astype(float) ** 2, 0, None)).astype(np.float32)
-    safe = np.where(slope > 0, slope, 1.0)
-    step_col = (along * (normals[..., 1] / safe)).astype(np.float32)
-    step_row = (along * (normals[..., 0] / safe)).astype(np.float32)
+    # The level direction in (column, row) order (the image's rows run down, y up) is
+    # (n_y, n_x), across the image-plane normal (n_x, -n_y); its length is |m|.
+    step_col = (sigma_px * normals[..., 1]).astype(np.float32)
+    step_row = (sigma_px * normals[..., 0]).astype(np.float32)
     rows, cols = np.indices(image.shape, dtype=np.float32)
     blurred = np.zeros_like(image)
     for node, weight in zip(_LINE_NODES, _LINE_WEIGHTS):
