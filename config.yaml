@@ -121,7 +121,7 @@ simulator:
   ambient_level: 0.03
   full_well_electrons: 12000.0
   read_noise_electrons: 6.0
-  tremor_mm: 0.0           # sideways shake between frames (sigma per axis); about 0.01-0.05 held in the air
+  tremor_mm: 0.01          # sideways shake between frames (sigma per axis); about 0.01-0.05 held in the air
   motion: null             # a scripted finger for trying guidance and auto-capture, e.g.
   #   keyframes:             # offsets from the rest pose, mm (x right, y up, z toward the camera)
   #     - {at_s: 0, x_mm: 20}  # out of view: no_finger
@@ -164,6 +164,7 @@ pipeline:
   depth_anchor: residual     # residual | nominal
   integration: dct-pcg       # dct-pcg | preview | multigrid | direct
   threads: 0                 # threads of the reconstruction; 0: one per core the process may use
+  register_frames: true      # find the finger's moves between the LED frames and undo them
   max_leds: 64               # folders with more LED images are refused before any is read
 
 # The verdict on every print (quality.verdict: accept, or retry with named reasons).

@@ -235,7 +235,7 @@ class SceneConfig(Section):
     motion: FingerMotionConfig | None = Field(
         None, description="A scripted finger that moves (enters, drifts, settles); null keeps it at rest.")
     tremor_mm: float = Field(
-        0.0, ge=0, le=1, description="The finger's tremor: standard deviation of its sideways offset from rest "
+        0.01, ge=0, le=1, description="The finger's tremor: standard deviation of its sideways offset from rest "
         "along each image axis, drawn afresh for every frame (a finger held in the air shakes by about 0.01-0.05); "
         "0 holds it still.")
     # 0 is the rig exactly as designed, which is what an uncalibrated pipeline assumes; the
@@ -484,6 +484,10 @@ class PipelineConfig(Section):
     threads: int = Field(
         0, ge=0, le=64,
         description="Threads the reconstruction runs its blocks of pixels and rows on; 0: one per core it may use.",
+    )
+    register_frames: bool = Field(
+        True, description="Find the finger's moves between the LED frames (a tremor) and read each frame where "
+        "it shows the finger at its mean pose.",
     )
     max_leds: int = Field(
         64, ge=3, le=1024,

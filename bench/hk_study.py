@@ -24,9 +24,10 @@ from appliance.hk_study.frame_comparison import REGIONS
 from appliance.reconstruction.inputs import reconstruction_settings, rig_lights
 from appliance.storage.capture_folder import CaptureData
 
+# Reflectance models compared pixel by pixel: the finger holds still.
 SCENES = {
-    "lambertian+specular": {"reflectance": "lambertian+specular"},
-    "hk A": {"reflectance": "hk", "hk_parameter_set": "A"},
+    "lambertian+specular": {"reflectance": "lambertian+specular", "tremor_mm": 0.0},
+    "hk A": {"reflectance": "hk", "hk_parameter_set": "A", "tremor_mm": 0.0},
 }
 # LED subsets spread around the ring of seven, and whether the frames are blurred
 RUNS = [((1, 3, 5, 7), False), ((1, 2, 4, 5, 7), False), ((1, 2, 3, 4, 5, 6, 7), False),

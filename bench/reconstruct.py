@@ -195,7 +195,7 @@ def print_tables(rows: list[dict]) -> None:
               f"{r['steep_kept']:>12.2f}{r['steep_mean_deg']:>11.2f}{r['depth_rms_um']:>10.1f}"
               f"{r['spacing_median_pct']:>15.2f}{r['spacing_max_pct']:>7.2f}{r['usable_area_mm2']:>12.0f}")
     stage_names = sorted({name for r in rows for name in r["stages_s"]},
-                         key=["mask", "near_light", "samples", "normals", "integration", "ridges"].index)
+                         key=["mask", "near_light", "registration", "samples", "normals", "integration", "ridges"].index)
     print("\nTime (median seconds over repeats) and peak memory of one reconstruction")
     header = f"{'scene':<12}{'MP':>5}{'total s':>9}" + "".join(f"{n:>12}" for n in stage_names) + \
         f"{'plain LS s':>12}{'peak MB':>9}"

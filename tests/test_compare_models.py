@@ -26,7 +26,7 @@ TINY_HK_RIG = {
     "camera": {"width": 160, "height": 120},
     "rig": {"pixel_pitch_mm": 0.128, "light_model": "distant"},
     "simulator": {"reflectance": "hk", "hk_sigma_q": 50.0, "cast_shadows": False, "subsurface_blur_mm": 0.0,
-                  "camera_blur_px": 0.0,
+                  "camera_blur_px": 0.0, "tremor_mm": 0.0,
                   "ambient_level": 0.0, "full_well_electrons": 1e9, "read_noise_electrons": 0.0},
 }
 

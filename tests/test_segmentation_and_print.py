@@ -105,9 +105,11 @@ def test_a_given_mask_of_the_whole_frame_is_reconstructed_not_a_crash(default_ca
 
 def test_mask_keeps_dark_skin_on_a_rolled_finger():
     # Mottled skin (30 % albedo variation) on a finger rolled by 8°: Otsu's threshold
-    # alone lost a tenth of the moderately sloping skin and two thirds of the steep.
+    # alone lost a tenth of the moderately sloping skin and two thirds of the steep. A
+    # still finger, whose silhouette is the truth's (a trembling one's frames cover more:
+    # ``register.mean_pose_mask``).
     world = SimulatedWorld.from_config(AppConfig(**deep_merge(SMALL_RIG, {"simulator": {
-        "albedo_variation": 0.3, "roll_deg": 8.0}})))
+        "albedo_variation": 0.3, "roll_deg": 8.0, "tremor_mm": 0.0}})))
     ambient, frames = render_stack(world)
     mask = segment_finger(np.clip(frames.astype(np.float32) - ambient, 0, None).max(axis=0))
     moderate, steep = _kept_by_slope(mask, world)

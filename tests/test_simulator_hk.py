@@ -8,9 +8,10 @@ from appliance.hardware.simulated import SimulatedWorld
 from appliance.hk_study import PARAMETER_SETS, render
 from tests.conftest import SMALL_RIG, deep_merge
 
-# Pixel by pixel: no light spread between pixels, under the skin or by the camera.
+# Pixel by pixel: no light spread between pixels, under the skin or by the camera, and a
+# finger that holds still.
 PLAIN = {"rig": {"light_model": "distant"},
-         "simulator": {"cast_shadows": False, "subsurface_blur_mm": 0.0, "camera_blur_px": 0.0}}
+         "simulator": {"cast_shadows": False, "subsurface_blur_mm": 0.0, "camera_blur_px": 0.0, "tremor_mm": 0.0}}
 
 
 def world(simulator: dict) -> SimulatedWorld:

@@ -19,7 +19,7 @@ from appliance.config import AppConfig, SceneConfig
 from appliance.errors import BadInput, CameraTimeout
 from appliance.hardware.interfaces import Camera, Frame, LedController, monotonic_s
 from appliance.simulation.finger import FingerSurface, TruthPrint, finger_pattern, make_finger, truth_print
-from appliance.simulation.motion import PoseOffset, apply_pose, pose_at
+from appliance.simulation.motion import PoseOffset, apply_pose, pose_at, posed_truth
 from appliance.simulation.render import Led, ambient_radiance, camera_resolved, expose, light_transport
 
 
@@ -76,6 +76,10 @@ class SimulatedWorld:
         self._ambient: np.ndarray | None = None
         self._composed: tuple[bytes, np.ndarray] | None = None  # LED levels and their light
         self._motion_origin_s: float | None = None  # the script's clock starts at the first frame
+        # The sideways offsets (mm) of the run of lit frames rendered last: a capture's LED
+        # frames, after its ambient frame (``ground_truth``).
+        self._lit_offsets_mm: list[tuple[float, float]] = []
+        self._last_lit = False
 
     @classmethod
     def from_config(cls, config: AppConfig) -> "SimulatedWorld":
@@ -140,7 +144,16 @@ class SimulatedWorld:
         all light, ambient included, scales with it.
         """
         with self._lock:
-            light = self._posed(self._noiseless_light())
+            pose, lit = self._pose_now(), bool(self.levels.any())
+            if lit:
+                if not self._last_lit:
+                    self._lit_offsets_mm = []
+                self._lit_offsets_mm.append((pose.x_mm, pose.y_mm))
+            self._last_lit = lit
+            motion = self.scene.motion
+            light = apply_pose(self._noiseless_light(), pose, pixel_pitch_mm=self.pixel_pitch_mm,
+                               magnification_per_mm=motion.magnification_per_mm if motion else 0.0,
+                               defocus_px_per_mm=motion.defocus_px_per_mm if motion else 0.0)
             return expose(light * exposure_scale, bit_depth=self.bit_depth, scene=self.scene, rng=self._rng)
 
     def _noiseless_light(self) -> np.ndarray:
@@ -158,9 +171,9 @@ class SimulatedWorld:
             self._composed = (key, light)
         return self._composed[1]
 
-    def _posed(self, light: np.ndarray) -> np.ndarray:
-        """The light with the finger where it is for this frame: where the script has it
-        now (at rest without one), moved by the tremor's own offset for the frame."""
+    def _pose_now(self) -> PoseOffset:
+        """Where the finger is for this frame: where the script has it now (at rest without
+        one), moved by the tremor's own offset for the frame."""
         motion, tremor = self.scene.motion, self.scene.tremor_mm
         pose = PoseOffset()
         if motion is not None:
@@ -171,9 +184,7 @@ class SimulatedWorld:
         if tremor > 0:
             shake_x, shake_y = self._tremor_rng.normal(0.0, tremor, 2)
             pose = dataclasses.replace(pose, x_mm=pose.x_mm + shake_x, y_mm=pose.y_mm + shake_y)
-        return apply_pose(light, pose, pixel_pitch_mm=self.pixel_pitch_mm,
-                          magnification_per_mm=motion.magnification_per_mm if motion else 0.0,
-                          defocus_px_per_mm=motion.defocus_px_per_mm if motion else 0.0)
+        return pose
 
     def render_sequence(self) -> tuple[np.ndarray, np.ndarray]:
         """Ambient frame ``(H, W)`` and one frame per LED ``(K, H, W)`` at full level,
@@ -192,15 +203,25 @@ class SimulatedWorld:
         """The finger's rolled print at 500 ppi: what a contact scanner would give."""
         return truth_print(self.scene, self.surface.pattern)
 
+    def capture_offsets_mm(self) -> np.ndarray:
+        """``(n, 2)``: the finger's sideways offset (x, y mm) in each frame of the last run of
+        lit frames (a capture's LED frames); none before any."""
+        with self._lock:
+            return np.array(self._lit_offsets_mm, dtype=float).reshape(-1, 2)
+
     def ground_truth(self) -> dict[str, np.ndarray]:
         """The finger as the camera can resolve it: depth (mm) and albedo at its pixels,
-        normals at the camera's resolution (``camera_resolved``), NaN off ``mask``."""
+        normals at the camera's resolution (``camera_resolved``), NaN off ``mask``.
+
+        Where the finger was when the last capture's LED frames were taken: at the mean
+        of their sideways offsets (the tremor's, and the script's if it had not settled),
+        which is the pose a reconstruction of them shows; at rest before any."""
         surface = self.surface
-        mask = surface.mask
-        normals = camera_resolved(surface.normals, surface.albedo, mask, self.scene.camera_blur_px)
-        normals = np.where(mask[..., None], normals, np.nan).astype(np.float32)
-        depth = np.where(mask, surface.height_mm, np.nan).astype(np.float32)
-        return {"normals": normals, "depth": depth, "mask": mask, "albedo": surface.albedo.astype(np.float32)}
+        offsets = self.capture_offsets_mm()
+        x_mm, y_mm = (float(value) for value in offsets.mean(axis=0)) if len(offsets) else (0.0, 0.0)
+        normals = camera_resolved(surface.normals, surface.albedo, surface.mask, self.scene.camera_blur_px)
+        return posed_truth(normals, surface.height_mm, surface.albedo, surface.mask,
+                           shift_px=(x_mm / self.pixel_pitch_mm, -y_mm / self.pixel_pitch_mm))
 
 
 class SimulatedLedController(LedController):

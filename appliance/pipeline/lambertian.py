@@ -305,6 +305,13 @@ def _shading(scaled_normals: np.ndarray, directions: np.ndarray) -> np.ndarray:
     return directions[0] * bx + directions[1] * by + directions[2] * bz
 
 
+def predicted_values(solution: PixelSolution, directions: np.ndarray, irradiance: np.ndarray) -> np.ndarray:
+    """Every value ``(K, N)`` as the solution's model has it, ``irradiance * (b . l)``
+    (unclipped), for the lights ``directions`` (K, 3) or (3, K, N) and ``irradiance``
+    broadcastable to (K, N) it was solved with."""
+    return irradiance * _shading(solution.scaled_normals.T, directions)
+
+
 def _predict(scaled_normals: np.ndarray, directions: np.ndarray) -> np.ndarray:
     """Lambertian prediction ``(K, N)`` of ``max(0, b . l)``."""
     shading = _shading(scaled_normals, directions)

@@ -22,13 +22,14 @@ from threadpoolctl import threadpool_limits
 
 from appliance.camera_frame import pixel_grid_mm
 from appliance.errors import BadInput, FingerNotDetected
-from appliance.pipeline import parallel
+from appliance.pipeline import parallel, register
 from appliance.pipeline.flat_field import flat_field
 from appliance.pipeline.integrate import bounding_box, gradients_from_normals, integrate_normals
-from appliance.pipeline.lambertian import PixelSolution, RejectionSettings, solve_lambertian
+from appliance.pipeline.lambertian import PixelSolution, RejectionSettings, predicted_values, solve_lambertian
 from appliance.pipeline.lights import LightSet, check_not_degenerate
 from appliance.pipeline.mask import MIN_FINGER_AREA_FRACTION, segment_finger, without_rim
 from appliance.pipeline.quality import print_quality
+from appliance.pipeline.register import read_at
 from appliance.pipeline.ridges import PPI_500_MM, masked_blur
 from appliance.pipeline.unroll import rolled_print
 
@@ -53,6 +54,7 @@ class ReconstructionSettings:
     depth_anchor: str = "residual"
     integration: str = "dct-pcg"
     threads: int = 0
+    register_frames: bool = True
 
     def rejection(self) -> RejectionSettings:
         return RejectionSettings(
@@ -208,24 +210,104 @@ def make_samples(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, ma
 
 
 def masked_samples(frames: np.ndarray, gains: np.ndarray | None, ambient: np.ndarray, mask: np.ndarray,
-                   saturation_level: float, x: np.ndarray | None, y: np.ndarray | None) -> Samples:
+                   saturation_level: float, x: np.ndarray | None, y: np.ndarray | None,
+                   shifts: np.ndarray | None = None) -> Samples:
     """``make_samples`` of ``frame_signals``, made from the raw frames' masked pixels alone
-    (the whole frames' signals are never made)."""
+    (the whole frames' signals are never made); with ``shifts`` (K, 2) pixels, each
+    frame's values are read where its shift moved the mask's pixels (``shifted_columns``)."""
     ambient_on_mask = ambient[mask]
-    lit, saturated = frame_signals(on_mask_columns(frames, mask), None if gains is None else on_mask_columns(gains, mask),
+    raw = on_mask_columns(frames, mask) if shifts is None else shifted_columns(frames, mask, shifts, saturation_level)
+    lit, saturated = frame_signals(raw, None if gains is None else on_mask_columns(gains, mask),
                                    ambient_on_mask, saturation_level)
     return _samples(lit, saturated, ambient_on_mask, mask, x, y)
 
 
-def _samples(lit: np.ndarray, saturated: np.ndarray, ambient_on_mask: np.ndarray, mask: np.ndarray,
+def _samples(lit: np.ndarray, saturated: np.ndarray, ambient_at: np.ndarray, where: np.ndarray | tuple,
              x: np.ndarray | None, y: np.ndarray | None, *, noise_scale: float = 1.0) -> Samples:
-    """``Samples`` of the masked ``(K, N)`` values and the ambient's ``(N,)``, with the
-    places of the ``mask``'s pixels."""
+    """``Samples`` of the ``(K, N)`` values and the ambient's ``(N,)`` at the pixels
+    ``where`` picks out of the images (a mask, or row and column indices)."""
     # Three standard deviations of the ambient frame's noise (raw units); averaging
     # ``noise_scale**2`` pixels divides it by ``noise_scale``.
-    dark_floor = (3.0 * ambient_noise_dn(ambient_on_mask) / noise_scale).astype(np.float32)
-    places = [None if grid is None else grid[mask] for grid in (x, y)]
+    dark_floor = (3.0 * ambient_noise_dn(ambient_at) / noise_scale).astype(np.float32)
+    places = [None if grid is None else grid[where] for grid in (x, y)]
     return Samples(lit, saturated, dark_floor, *places)
+
+
+def shifted_columns(frames: np.ndarray, mask: np.ndarray, shifts: np.ndarray, saturation_level: float) -> np.ndarray:
+    """``(K, N)`` float32: each raw frame ``(K, H, W)`` read (bicubic) at the mask's N
+    pixels, in ``on_mask_columns``' order, moved by the frame's shift ``(K, 2)`` (column,
+    row pixels), so that every frame shows the finger where the frames' mean pose has it.
+
+    A value read next to a clipped pixel (one of its four nearest) is given as clipped:
+    interpolated, it would be a mixture of the clip and the light and pass for neither.
+    """
+    points = cv2.findNonZero(mask.astype(np.uint8))
+    cols, rows = points.reshape(-1, 2).T.astype(np.float32)
+    margin = int(np.ceil(np.abs(shifts).max())) + 3  # the bicubic's reach beyond the shift
+    box = bounding_box(mask)
+    top, left = max(box[0].start - margin, 0), max(box[1].start - margin, 0)
+    window = np.s_[top : box[0].stop + margin, left : box[1].stop + margin]
+    columns = np.empty((len(frames), cols.size), dtype=np.float32)
+
+    def one_frame(k: int) -> None:
+        frame = frames[k][window]
+        at_cols, at_rows = cols + np.float32(shifts[k, 0] - left), rows + np.float32(shifts[k, 1] - top)
+        columns[k] = read_at(frame, at_cols, at_rows)
+        clipped = frame >= saturation_level
+        if clipped.any():
+            near_clip = read_at(clipped.view(np.uint8), at_cols, at_rows, interpolation=cv2.INTER_LINEAR) > 0
+            np.maximum(columns[k], np.float32(saturation_level), out=columns[k], where=near_clip)
+
+    parallel.map_pieces(one_frame, range(len(frames)))
+    return columns
+
+
+# Registration reads the finger this many pixels in from its rim: the silhouette is no
+# Lambertian surface, and holds the frames' sharpest gradients.
+REGISTRATION_RIM_PX = 3
+# Frames whose shifts all stay under this (pixels) are read where they are.
+MIN_REGISTERED_SHIFT_PX = 0.05
+# Fewer unclipped pixels inside the rim than this tell no shift (a mask given by hand).
+MIN_REGISTERED_PIXELS = 1000
+
+
+def frame_registration(frames: np.ndarray, gains: np.ndarray | None, ambient: np.ndarray, mask: np.ndarray,
+                       saturation_level: float, lights: LightSet, heights: np.ndarray | None,
+                       x: np.ndarray | None, y: np.ndarray | None,
+                       rejection: RejectionSettings) -> tuple[np.ndarray, int]:
+    """Each frame's shift ``(K, 2)`` (column, row pixels) from the frames' mean pose, and
+    the rounds it took (``register.frame_shifts``), told from the mask's box with the
+    pipeline's own robust solve; ``heights`` (H, W) mm where the lights are near."""
+    box = bounding_box(mask)
+    stack = np.s_[:, box[0], box[1]]
+    signal, saturated = frame_signals(frames[stack], None if gains is None else gains[stack], ambient[box],
+                                      saturation_level)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * REGISTRATION_RIM_PX + 1,) * 2)
+    inner = cv2.erode(mask[box].astype(np.uint8), kernel) > 0
+    inner &= ~saturated.any(axis=0)
+    if len(frames) < register.MIN_VALUES or np.count_nonzero(inner) < MIN_REGISTERED_PIXELS:
+        return np.zeros((len(frames), 2)), 0  # nothing to tell the shifts from
+    width = signal.shape[2]
+
+    def at_pixels(places: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rows, cols = np.divmod(places, width)
+        return rows + box[0].start, cols + box[1].start
+
+    def fit(values: np.ndarray, places: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        where = at_pixels(places)
+        samples = _samples(values, np.zeros(values.shape, dtype=bool), ambient[where], where, x, y)
+        at_heights = None if heights is None else heights[where]
+        directions, irradiance = lights_at(samples, lights, at_heights)
+        solution = solve_at_heights(samples, lights, at_heights, rejection)
+        return solution.valid & solution.solved, predicted_values(solution, directions, irradiance)
+
+    # The equations' matrix takes the lights as seen from the finger's middle.
+    on = np.flatnonzero(inner.ravel())
+    rows, cols = at_pixels(on[len(on) // 2])
+    point = np.zeros((1, 3)) if heights is None else np.array([[x[rows, cols], y[rows, cols], heights[rows, cols]]])
+    directions, irradiance = lights.at_points(point)
+    light_matrix = directions[:, :, 0].T * irradiance
+    return register.frame_shifts(signal, inner, light_matrix, fit)
 
 
 def on_mask_columns(stack: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -509,7 +591,8 @@ def _reconstruct(
     if gains is not None and not np.all(gains > 0):
         raise BadInput("gain maps must be positive everywhere")
     shape = frames.shape[1:]
-    if mask is None:
+    segmented = mask is None
+    if segmented:
         mask = segment_finger(brightest_signal(frames, gains, ambient_frame))
     elif mask.shape != shape:
         raise BadInput(f"mask is {mask.shape}, frames are {shape}")
@@ -529,11 +612,24 @@ def _reconstruct(
         lit, saturated = frame_signals(frames, gains, ambient_frame, saturation_level)
         smooth_depth = coarse_depth(lit, saturated, ambient_frame, mask, x, y, pitch, lights, settings, factor)
         del lit, saturated
-        heights = smooth_depth[mask]
         timings["near_light"] = time.perf_counter() - clock
 
+    shifts = None
+    if settings.register_frames:
+        clock = time.perf_counter()
+        shifts, rounds = frame_registration(frames, gains, ambient_frame, mask, saturation_level, lights,
+                                            smooth_depth, x, y, settings.rejection())
+        registration = {"frame_shifts_px": np.round(shifts, 3).tolist(), "rounds": rounds,
+                        "applied": bool(np.abs(shifts).max() >= MIN_REGISTERED_SHIFT_PX)}
+        if not registration["applied"]:
+            shifts = None
+        elif segmented:  # a mask given is the caller's to keep
+            mask = register.mean_pose_mask(mask, shifts)
+        timings["registration"] = time.perf_counter() - clock
+    if smooth_depth is not None:
+        heights = smooth_depth[mask]
     clock = time.perf_counter()
-    samples = masked_samples(frames, gains, ambient_frame, mask, saturation_level, x, y)
+    samples = masked_samples(frames, gains, ambient_frame, mask, saturation_level, x, y, shifts)
     # Its own stage: the masked gather serves any solve (the bench's plain least squares
     # takes its samples the same way, outside its timing).
     timings["samples"] = time.perf_counter() - clock
@@ -588,5 +684,6 @@ def _reconstruct(
             "mean_lights_used": float(solution.lights_used.mean()),
             "mean_confidence": float(confidence.mean()),
             "print": print_figures,
+            **({"registration": registration} if settings.register_frames else {}),
         },
     )

@@ -188,6 +188,7 @@ def reconstruction_settings(pipeline: PipelineConfig) -> ReconstructionSettings:
         depth_anchor=pipeline.depth_anchor,
         integration=pipeline.integration,
         threads=pipeline.threads,
+        register_frames=pipeline.register_frames,
     )
 
 

@@ -58,8 +58,44 @@ def apply_pose(
         [scale, 0.0, centre_col * (1 - scale) + shift_col],
         [0.0, scale, centre_row * (1 - scale) + shift_row],
     ])
-    moved = cv2.warpAffine(radiance, matrix, (cols, rows), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    moved = cv2.warpAffine(radiance, matrix, (cols, rows), flags=cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_REPLICATE)
     sigma_px = abs(pose.z_mm) * defocus_px_per_mm
     if sigma_px >= MIN_DEFOCUS_PX:
         moved = cv2.GaussianBlur(moved, (0, 0), sigma_px)
     return moved
+
+
+def posed_truth(normals: np.ndarray, height_mm: np.ndarray, albedo: np.ndarray, mask: np.ndarray, *,
+                shift_px: tuple[float, float]) -> dict[str, np.ndarray]:
+    """The finger's truth moved sideways by ``shift_px`` (column, row pixels), as
+    ``apply_pose`` moves its light: ``normals`` (H, W, 3), ``depth`` (mm) and ``albedo``
+    (H, W) float32, NaN off the moved ``mask`` (H, W) bool.
+
+    Resampled from the finger's own pixels only (its background is no part of it): the
+    normals bicubically (Lanczos) and renormalised, since the ridges tilt them by some 18
+    degrees within a few pixels; the depth and albedo as the mean of their neighbours on
+    the finger, weighted bilinearly.
+    """
+    inside = mask.astype(np.float32)
+    if shift_px == (0.0, 0.0):
+        moved_mask, moved_normals = mask, normals.astype(np.float32)
+        depth, moved_albedo = height_mm.astype(np.float32), albedo.astype(np.float32)
+    else:
+        matrix = np.array([[1.0, 0.0, shift_px[0]], [0.0, 1.0, shift_px[1]]])
+
+        def moved(image: np.ndarray, interpolation: int) -> np.ndarray:
+            return cv2.warpAffine(np.ascontiguousarray(image, dtype=np.float32), matrix, mask.shape[::-1],
+                                  flags=interpolation, borderMode=cv2.BORDER_CONSTANT)
+
+        weight = moved(inside, cv2.INTER_LINEAR)
+        moved_mask = weight >= 0.5
+        moved_normals = np.stack([moved(normals[..., c] * inside, cv2.INTER_LANCZOS4) for c in range(3)], axis=-1)
+        moved_normals /= np.maximum(np.linalg.norm(moved_normals, axis=-1, keepdims=True), 1e-12)
+        depth, moved_albedo = (moved(values * inside, cv2.INTER_LINEAR) / np.maximum(weight, 1e-6)
+                               for values in (height_mm, albedo))
+    return {
+        "normals": np.where(moved_mask[..., None], moved_normals, np.nan).astype(np.float32),
+        "depth": np.where(moved_mask, depth, np.nan).astype(np.float32),
+        "mask": moved_mask,
+        "albedo": moved_albedo.astype(np.float32),
+    }

@@ -1,0 +1,96 @@
+"""A trembling finger: the frames' shifts found from the frames, undone, and judged against
+the truth where the finger was."""
+
+import numpy as np
+import pytest
+
+from appliance.config import AppConfig
+from appliance.hardware.simulated import SimulatedWorld
+from appliance.pipeline.evaluate import accuracy_figures
+from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct
+from appliance.pipeline.register import mean_pose_mask
+from appliance.reconstruction.inputs import rig_lights
+
+# The default camera (0.3 MP, 0.04 mm pixels): a tremor of 0.02 mm is half a pixel.
+TREMOR_MM = 0.02
+
+
+def capture(tremor_mm: float, **simulator):
+    config = AppConfig(rig={"light_model": "distant"}, simulator={"tremor_mm": tremor_mm, **simulator})
+    world = SimulatedWorld.from_config(config)
+    ambient, frames = world.render_sequence()
+    lights = rig_lights(config, list(range(1, len(world.leds) + 1)))
+    return config, world, ambient, frames, lights
+
+
+def solve(config, world, ambient, frames, lights, *, register: bool):
+    return reconstruct(frames, lights, bit_depth=world.bit_depth, ambient=ambient,
+                       pixel_pitch_mm=config.rig.pixel_pitch_mm,
+                       settings=ReconstructionSettings(register_frames=register))
+
+
+@pytest.fixture(scope="module")
+def trembling():
+    return capture(TREMOR_MM, reflectance="lambertian+specular")
+
+
+def test_the_shifts_found_are_the_fingers_own(trembling):
+    config, world, *_ = trembling
+    result = solve(*trembling, register=True)
+    found = np.array(result.figures["registration"]["frame_shifts_px"])
+    offsets_px = world.capture_offsets_mm() / config.rig.pixel_pitch_mm
+    true = np.stack([offsets_px[:, 0], -offsets_px[:, 1]], axis=1)  # (x, y up) -> (column, row)
+    true -= true.mean(axis=0)
+    assert result.figures["registration"]["applied"]
+    assert np.abs(true).max() > 0.5  # a shake the pipeline must notice
+    # Measured 0.03 px RMS at 0.3 MP and 1.3 MP, under highlights and clipping too.
+    assert np.sqrt(np.mean((found - true) ** 2)) < 0.08, (found, true)
+
+
+def mean_error_deg(captured, *, register: bool) -> float:
+    result = solve(*captured, register=register)
+    return accuracy_figures(result.normals, result.depth, result.mask, captured[1].ground_truth())["mean_angular_error_deg"]
+
+
+def test_registered_frames_give_the_still_fingers_accuracy(trembling):
+    still = mean_error_deg(capture(0.0, reflectance="lambertian+specular"), register=True)
+    unregistered, registered = (mean_error_deg(trembling, register=register) for register in (False, True))
+    assert registered < still + 0.1, (registered, still)
+    assert unregistered > still + 0.5, (unregistered, still)
+
+
+def test_a_still_finger_is_read_where_it_is():
+    still = capture(0.0, reflectance="lambertian")
+    registered, unregistered = (solve(*still, register=register) for register in (True, False))
+    registration = registered.figures["registration"]
+    assert not registration["applied"]
+    assert np.abs(registration["frame_shifts_px"]).max() < 0.05
+    np.testing.assert_array_equal(registered.normals, unregistered.normals)
+    assert "registration" not in unregistered.figures
+
+
+def test_the_truth_is_where_the_capture_had_the_finger():
+    config, world, *_ = capture(0.05, reflectance="lambertian")
+    offsets = world.capture_offsets_mm()
+    assert offsets.shape == (len(world.leds), 2)  # the LED frames', not the ambient frame's
+    truth = world.ground_truth()
+    mean_x, mean_y = offsets.mean(axis=0) / config.rig.pixel_pitch_mm
+    rest = world.surface.mask
+    # Across, the outline's centre; along, its edge at the tip (the finger leaves the image
+    # at the bottom), each row's first pixel averaged over the columns.
+    assert np.nonzero(truth["mask"])[1].mean() - np.nonzero(rest)[1].mean() == pytest.approx(mean_x, abs=0.05)
+    columns = truth["mask"].any(axis=0) & rest.any(axis=0)
+    tip_rows = [np.argmax(mask[:, columns], axis=0).mean() for mask in (truth["mask"], rest)]
+    assert tip_rows[0] - tip_rows[1] == pytest.approx(-mean_y, abs=0.2)
+    assert np.isnan(truth["normals"][~truth["mask"]]).all()
+    np.testing.assert_allclose(np.linalg.norm(truth["normals"][truth["mask"]], axis=-1), 1.0, atol=1e-5)
+
+
+def test_the_mean_pose_mask_is_the_outline_every_frame_shows():
+    rows, cols = np.mgrid[:120, :160]
+    disk = lambda dx, dy: (cols - 80 - dx) ** 2 + (rows - 60 - dy) ** 2 <= 40**2  # noqa: E731
+    shifts = np.array([[2.0, 0.0], [-2.0, 1.0], [0.0, -1.0]])
+    passed_through = disk(*shifts[0]) | disk(*shifts[1]) | disk(*shifts[2])
+    kept = mean_pose_mask(passed_through, shifts)
+    assert np.count_nonzero(kept ^ disk(0, 0)) < 0.01 * disk(0, 0).sum()
+    assert not (kept & ~passed_through).any()
