@@ -50,9 +50,10 @@ from appliance.hardware.simulated import SimulatedWorld
 from appliance.interchange import nbis_engine
 from appliance.pipeline.evaluate import block_spacing_errors, on_truth_grid, register_print, truth_coverage
 from appliance.pipeline.quality import print_quality
-from appliance.pipeline.reconstruct import reconstruct
+from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct
 from appliance.pipeline.ridges import PPI_500_MM, edge_fade
 from appliance.pipeline.unroll import rolled_print
+from appliance.reconstruction.inputs import reconstruction_settings
 from bench.calibrated_rig import add_argument as add_rig_argument
 from bench.calibrated_rig import pipeline_inputs, simulator_settings
 from bench.reconstruct import SIZES
@@ -86,11 +87,12 @@ def pose_of(finger_id: int) -> dict[str, float]:
 
 
 def capture_print(finger_id: int, size: str, surface: str = "reconstructed", rig: str = "as-built",
-                  scene: dict | None = None) -> tuple[np.ndarray | None, dict, SimulatedWorld]:
+                  scene: dict | None = None,
+                  settings: ReconstructionSettings = ReconstructionSettings()) -> tuple[np.ndarray | None, dict, SimulatedWorld]:
     """The finger's print from a rendered and reconstructed capture on ``rig``
     (``calibrated_rig.RIGS``), or (``surface="truth"``) from the simulator's own normals
     and depth, which leaves the unrolling's error alone; ``scene`` overrides simulator
-    settings (``SceneConfig``) of every finger."""
+    settings (``SceneConfig``) of every finger, ``settings`` are the pipeline's."""
     width, height, pitch = SIZES[size]
     config = AppConfig(
         camera={"backend": "simulated", "width": width, "height": height, "bit_depth": 10},
@@ -106,7 +108,7 @@ def capture_print(finger_id: int, size: str, surface: str = "reconstructed", rig
     ambient, frames = world.render_sequence()
     inputs = pipeline_inputs(config, rig, frames, ambient)
     result = reconstruct(inputs.frames, inputs.lights, bit_depth=10, ambient=inputs.ambient, gains=inputs.gains,
-                         pixel_pitch_mm=inputs.pixel_pitch_mm)
+                         pixel_pitch_mm=inputs.pixel_pitch_mm, settings=settings)
     return result.fingerprint, result.figures["print"], world
 
 
@@ -125,10 +127,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--figure", metavar="PNG", help="write finger 1's print (largest size) beside its truth print")
     parser.add_argument("--scene", action="append", default=[], metavar="KEY=VALUE",
                         help="a simulator setting for every finger (repeatable), e.g. subsurface_blur_mm=0")
+    parser.add_argument("--pipeline", action="append", default=[], metavar="KEY=VALUE",
+                        help="a pipeline setting (repeatable), e.g. register_frames=false")
     add_rig_argument(parser)
     args = parser.parse_args(argv)
     try:
         scene = scene_overrides(args.scene)
+        settings = reconstruction_settings(AppConfig(pipeline=overrides("--pipeline", args.pipeline, "pipeline")).pipeline)
     except ValueError as error:
         print(error, file=sys.stderr)
         return 2
@@ -147,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         print_truth_impostors(truth_minutiae, per_pair=args.per_finger)
         return 0
     rows = score_prints(ids, sizes, truths, truth_minutiae, surface=args.surface, detail=args.nfiq2_detail,
-                        figure=args.figure, rig=args.rig, scene=scene)
+                        figure=args.figure, rig=args.rig, scene=scene, settings=settings)
     print_tables(rows, sizes, per_finger=args.per_finger, fingers=len(ids))
     if args.nfiq2_detail:
         print_nfiq2_detail(rows, sizes)
@@ -161,23 +166,29 @@ FINGER_KEYS = ("finger_id", "seed")
 
 
 def scene_overrides(settings: list[str]) -> dict:
-    """``KEY=VALUE`` simulator settings (values read as YAML scalars), checked against
-    ``SceneConfig``; ``ValueError`` names what is wrong. A finger's identity and seed
+    """``KEY=VALUE`` simulator settings (``overrides``); a finger's identity and seed
     (``FINGER_KEYS``) are its own, not the scene's."""
-    scene = {}
+    for key in (setting.partition("=")[0].strip() for setting in settings):
+        if key in FINGER_KEYS:
+            raise ValueError(f"--scene {key}: every finger has its own (choose fingers with --ids)")
+    return overrides("--scene", settings, "simulator")
+
+
+def overrides(option: str, settings: list[str], section: str) -> dict:
+    """``KEY=VALUE`` settings of a configuration ``section`` (values read as YAML scalars),
+    checked against it; ``ValueError`` names what is wrong."""
+    values = {}
     for setting in settings:
         key, equals, value = setting.partition("=")
         key = key.strip()
         if not equals or not key:
-            raise ValueError(f"--scene {setting!r}: expected KEY=VALUE, e.g. subsurface_blur_mm=0")
-        if key in FINGER_KEYS:
-            raise ValueError(f"--scene {key}: every finger has its own (choose fingers with --ids)")
-        scene[key] = yaml.safe_load(value)
+            raise ValueError(f"{option} {setting!r}: expected KEY=VALUE")
+        values[key] = yaml.safe_load(value)
     try:
-        AppConfig(simulator=scene)
+        AppConfig(**{section: values})
     except pydantic.ValidationError as error:
-        raise ValueError("--scene: " + "; ".join(map(describe_problem, error.errors()))) from None
-    return scene
+        raise ValueError(f"{option}: " + "; ".join(map(describe_problem, error.errors()))) from None
+    return values
 
 
 def truth_prints(ids: list[int], scene: dict | None = None) -> tuple[dict, dict]:
@@ -192,14 +203,15 @@ def truth_prints(ids: list[int], scene: dict | None = None) -> tuple[dict, dict]
 
 
 def score_prints(ids: list[int], sizes: list[str], truths: dict, truth_minutiae: dict, *, surface: str,
-                 detail: bool, figure: str | None = None, rig: str = "as-built", scene: dict | None = None) -> list[dict]:
+                 detail: bool, figure: str | None = None, rig: str = "as-built", scene: dict | None = None,
+                 settings: ReconstructionSettings = ReconstructionSettings()) -> list[dict]:
     """Every finger's print at every size, captured and scored (``score``): one row each.
     With ``figure``, the first finger's print at the last size is written there beside its
     truth print."""
     rows = []
     for size in sizes:
         for finger_id in ids:
-            image, figures, world = capture_print(finger_id, size, surface, rig, scene)
+            image, figures, world = capture_print(finger_id, size, surface, rig, scene, settings)
             rows.append(score(finger_id, size, image, figures, truths, truth_minutiae, detail=detail))
             if figure and finger_id == ids[0] and size == sizes[-1] and image is not None:
                 cv2.imwrite(figure, side_by_side(image, truths[finger_id]), [cv2.IMWRITE_PNG_COMPRESSION, 9])

@@ -197,23 +197,23 @@ def print_tables(rows: list[dict]) -> None:
     stage_names = sorted({name for r in rows for name in r["stages_s"]},
                          key=["mask", "near_light", "registration", "samples", "normals", "integration", "ridges"].index)
     print("\nTime (median seconds over repeats) and peak memory of one reconstruction")
-    header = f"{'scene':<12}{'MP':>5}{'total s':>9}" + "".join(f"{n:>12}" for n in stage_names) + \
+    header = f"{'scene':<12}{'MP':>5}{'total s':>9}" + "".join(f"{n:>14}" for n in stage_names) + \
         f"{'plain LS s':>12}{'peak MB':>9}"
     print(header)
     print("-" * len(header))
     for r in rows:
         print(f"{r['scene']:<12}{r['size']:>5}{r['total_s']:>9.3f}"
-              + "".join(f"{r['stages_s'].get(n, 0.0):>12.3f}" for n in stage_names)
+              + "".join(f"{r['stages_s'].get(n, 0.0):>14.3f}" for n in stage_names)
               + f"{r['plain_solve_s']:>12.3f}{r['peak_mb']:>9.0f}")
     print("\nEach stage's median time as a multiple of plain least squares' (timed in the same run)")
-    header = f"{'scene':<12}{'MP':>5}{'total x':>9}" + "".join(f"{n + ' x':>14}" for n in stage_names) + \
+    header = f"{'scene':<12}{'MP':>5}{'total x':>9}" + "".join(f"{n + ' x':>16}" for n in stage_names) + \
         f"{'total CPU x':>13}{'CPU s':>8}{'plain CPU s':>13}"
     print(header)
     print("-" * len(header))
     for r in rows:
         base = r["plain_solve_s"]
         print(f"{r['scene']:<12}{r['size']:>5}{r['total_s'] / base:>9.1f}"
-              + "".join(f"{r['stages_s'].get(n, 0.0) / base:>14.2f}" for n in stage_names)
+              + "".join(f"{r['stages_s'].get(n, 0.0) / base:>16.2f}" for n in stage_names)
               + f"{r['cpu_s'] / r['plain_cpu_s']:>13.1f}{r['cpu_s']:>8.3f}{r['plain_cpu_s']:>13.3f}")
     print("(total CPU x: the process's CPU seconds for one reconstruction over those of the baseline;\n"
           " waiting for a core does not count, so it holds on a loaded machine better than wall time)")

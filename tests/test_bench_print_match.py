@@ -73,6 +73,15 @@ def test_scene_overrides_are_checked_against_the_simulator_settings():
             scene_overrides([own])
 
 
+def test_pipeline_overrides_are_checked_against_the_pipeline_settings():
+    from bench.print_match import main, overrides
+
+    assert overrides("--pipeline", ["register_frames=false"], "pipeline") == {"register_frames": False}
+    with pytest.raises(ValueError, match="register_frame"):
+        overrides("--pipeline", ["register_frame=false"], "pipeline")
+    assert main(["--pipeline", "shadow_fraction=2", "--fingers", "2"]) == 2
+
+
 def test_a_scene_that_changes_the_finger_changes_its_truth_print_too():
     # A capture on wider ridges scored against the truth print of the default ones would
     # count the scene's change as the print's error.

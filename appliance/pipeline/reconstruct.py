@@ -265,8 +265,9 @@ def shifted_columns(frames: np.ndarray, mask: np.ndarray, shifts: np.ndarray, sa
 # Registration reads the finger this many pixels in from its rim: the silhouette is no
 # Lambertian surface, and holds the frames' sharpest gradients.
 REGISTRATION_RIM_PX = 3
-# Frames whose shifts all stay under this (pixels) are read where they are.
-MIN_REGISTERED_SHIFT_PX = 0.05
+# Frames whose shifts all stay under this (pixels) are read where they are: on still
+# fingers the registration's own error reached 0.075 px (0.3 MP, 20 bench fingers).
+MIN_REGISTERED_SHIFT_PX = 0.1
 # Fewer unclipped pixels inside the rim than this tell no shift (a mask given by hand).
 MIN_REGISTERED_PIXELS = 1000
 

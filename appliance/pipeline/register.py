@@ -80,15 +80,15 @@ def frame_shifts(signal: np.ndarray, pixels: np.ndarray, light_matrix: np.ndarra
     count = len(signal)
     rows, cols = np.nonzero(_lattice(pixels))
     places = rows * pixels.shape[1] + cols
-    gradient_images = parallel.map_pieces(_gradient_images, list(signal))
+    # Each frame with its two gradients as one 3-channel image: one lookup a frame a round.
+    with_gradients = parallel.map_pieces(_with_gradients, list(signal))
     shifts = np.zeros((count, 2))
     mean_rows = np.kron(np.ones((1, count)), np.eye(2))
     rounds = 0
     for rounds in range(1, MAX_ROUNDS + 1):
         def at_shifts(k: int) -> np.ndarray:
             # (3, n): the frame and its two gradients at the pixels moved by the frame's shift.
-            return np.stack([read_at(image, cols + shifts[k, 0], rows + shifts[k, 1])
-                             for image in (signal[k], *gradient_images[k])])
+            return read_at(with_gradients[k], cols + shifts[k, 0], rows + shifts[k, 1]).T
 
         read = np.stack(parallel.map_pieces(at_shifts, range(count)))
         values, gradients = read[:, 0], read[:, 1:]
@@ -185,20 +185,19 @@ def _lattice(pixels: np.ndarray) -> np.ndarray:
     return thinned
 
 
-def _gradient_images(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The image's gradient along columns and along rows, each ``(h, w)`` float32."""
-    return tuple(cv2.Sobel(image, cv2.CV_32F, dx, dy, ksize=3, scale=0.125) for dx, dy in ((1, 0), (0, 1)))
+def _with_gradients(image: np.ndarray) -> np.ndarray:
+    """``(h, w, 3)`` float32: the image, its gradient along columns and along rows."""
+    return cv2.merge([image, *(cv2.Sobel(image, cv2.CV_32F, dx, dy, ksize=3, scale=0.125) for dx, dy in ((1, 0), (0, 1)))])
 
 
 def read_at(image: np.ndarray, cols: np.ndarray, rows: np.ndarray, *, interpolation: int = cv2.INTER_CUBIC,
             fill: float = 0.0) -> np.ndarray:
-    """``image`` ``(h, w)`` interpolated at the fractional places ``(cols, rows)`` ``(n,)``,
-    ``(n,)`` float32 (``fill`` beyond the image)."""
+    """``image`` ``(h, w)`` or ``(h, w, C)`` interpolated at the fractional places ``(cols,
+    rows)`` ``(n,)``: ``(n,)`` or ``(n, C)`` float32 (``fill`` beyond the image)."""
     n = cols.size
     width = min(n, _MAP_WIDTH) or 1
     padded = -(-n // width) * width
     maps = [np.resize(np.asarray(places, np.float32), padded).reshape(-1, width) for places in (cols, rows)]
     out = cv2.remap(np.asarray(image, np.float32), *maps, interpolation, borderMode=cv2.BORDER_CONSTANT,
                     borderValue=fill)
-    return out.ravel()[:n]
-
+    return out.reshape(padded, *image.shape[2:])[:n]
