@@ -12,8 +12,9 @@ one capture on the calibrated rig of ``bench.reconstruct`` and reconstructs it t
 capture had the finger (the mean of its LED frames' offsets). It prints the normals' mean
 error on the skin sloping under 60°, the depth's RMS error there, the registration's
 error against the true shifts (RMS over the frames and both axes, pixels; the true shifts
-taken about their mean, as the registration's are), its rounds, whether the shifts were applied (all under 0.05 px: not), and the
-registration's and the whole reconstruction's seconds (one run each, so only a rough
+taken about their mean, as the registration's are), its rounds, whether the shifts were
+applied (all under 0.1 px: not), and the registration's and the whole reconstruction's
+seconds (one run each, so only a rough
 guide; ``bench.reconstruct`` times every stage against a baseline measured in the same
 run).
 """

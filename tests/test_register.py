@@ -7,7 +7,7 @@ import pytest
 from appliance.config import AppConfig
 from appliance.hardware.simulated import SimulatedWorld
 from appliance.pipeline.evaluate import accuracy_figures
-from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct
+from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct, shifted_columns
 from appliance.pipeline.register import mean_pose_mask
 from appliance.reconstruction.inputs import rig_lights
 
@@ -41,7 +41,7 @@ def test_the_shifts_found_are_the_fingers_own(trembling):
     offsets_px = world.capture_offsets_mm() / config.rig.pixel_pitch_mm
     true = np.stack([offsets_px[:, 0], -offsets_px[:, 1]], axis=1)  # (x, y up) -> (column, row)
     true -= true.mean(axis=0)
-    assert result.figures["registration"]["applied"]
+    assert result.figures["registration"]["applied"] and result.figures["registration"]["converged"]
     assert np.abs(true).max() > 0.5  # a shake the pipeline must notice
     # Measured 0.03 px RMS at 0.3 MP and 1.3 MP, under highlights and clipping too.
     assert np.sqrt(np.mean((found - true) ** 2)) < 0.08, (found, true)
@@ -94,3 +94,26 @@ def test_the_mean_pose_mask_is_the_outline_every_frame_shows():
     kept = mean_pose_mask(passed_through, shifts)
     assert np.count_nonzero(kept ^ disk(0, 0)) < 0.01 * disk(0, 0).sum()
     assert not (kept & ~passed_through).any()
+
+
+def test_shifted_reads_at_the_frames_edge_repeat_it():
+    # The finger runs on past the bottom of the frame: read there, a flat frame stays flat
+    # (zeros beyond the edge pulled the last row to 72 % and pushed the next one to 111 %).
+    frames = np.full((2, 40, 50), 100, np.uint16)
+    mask = np.zeros((40, 50), bool)
+    mask[20:, 10:40] = True
+    columns = shifted_columns(frames, mask, np.array([[0.3, 0.4], [-0.3, -0.4]]), saturation_level=1000)
+    np.testing.assert_allclose(columns, 100, atol=1e-3)
+
+
+def test_a_value_within_the_bicubics_reach_of_a_clip_counts_as_clipped():
+    frames = np.full((1, 40, 50), 100, np.uint16)
+    frames[0, 20, 25] = 1023
+    mask = np.ones((40, 50), bool)
+    columns = shifted_columns(frames, mask, np.array([[0.5, 0.5]]), saturation_level=1000).reshape(40, 50)
+    clipped = columns >= 1000
+    # Read at (row + 0.5, col + 0.5), the bicubic takes rows and columns -1..+2 about it.
+    reach = np.zeros((40, 50), bool)
+    reach[18:22, 23:27] = True
+    assert (clipped == reach).all()
+    np.testing.assert_allclose(columns[~clipped], 100, atol=1e-3)

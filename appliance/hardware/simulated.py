@@ -7,6 +7,7 @@ whoever writes the capture folder through ``Camera.ground_truth``.
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import dataclasses
 import threading
@@ -76,9 +77,10 @@ class SimulatedWorld:
         self._ambient: np.ndarray | None = None
         self._composed: tuple[bytes, np.ndarray] | None = None  # LED levels and their light
         self._motion_origin_s: float | None = None  # the script's clock starts at the first frame
-        # The sideways offsets (mm) of the run of lit frames rendered last: a capture's LED
-        # frames, after its ambient frame (``ground_truth``).
-        self._lit_offsets_mm: list[tuple[float, float]] = []
+        # The sideways offsets (mm) of the run of lit frames rendered last, at most one a
+        # LED: a capture's LED frames, after its ambient frame (``ground_truth``); a preview
+        # renders lit frames without end.
+        self._lit_offsets_mm: collections.deque[tuple[float, float]] = collections.deque(maxlen=len(leds))
         self._last_lit = False
 
     @classmethod
@@ -147,7 +149,7 @@ class SimulatedWorld:
             pose, lit = self._pose_now(), bool(self.levels.any())
             if lit:
                 if not self._last_lit:
-                    self._lit_offsets_mm = []
+                    self._lit_offsets_mm.clear()
                 self._lit_offsets_mm.append((pose.x_mm, pose.y_mm))
             self._last_lit = lit
             motion = self.scene.motion
@@ -205,7 +207,7 @@ class SimulatedWorld:
 
     def capture_offsets_mm(self) -> np.ndarray:
         """``(n, 2)``: the finger's sideways offset (x, y mm) in each frame of the last run of
-        lit frames (a capture's LED frames); none before any."""
+        lit frames, at most the last one a LED (a capture's LED frames); none before any."""
         with self._lock:
             return np.array(self._lit_offsets_mm, dtype=float).reshape(-1, 2)
 

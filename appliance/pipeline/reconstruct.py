@@ -238,8 +238,9 @@ def shifted_columns(frames: np.ndarray, mask: np.ndarray, shifts: np.ndarray, sa
     pixels, in ``on_mask_columns``' order, moved by the frame's shift ``(K, 2)`` (column,
     row pixels), so that every frame shows the finger where the frames' mean pose has it.
 
-    A value read next to a clipped pixel (one of its four nearest) is given as clipped:
-    interpolated, it would be a mixture of the clip and the light and pass for neither.
+    A value read next to a clipped pixel (within the bicubic's 4 x 4 pixels) is given as
+    clipped: interpolated, it would be a mixture of the clip and the light and pass for
+    neither.
     """
     points = cv2.findNonZero(mask.astype(np.uint8))
     cols, rows = points.reshape(-1, 2).T.astype(np.float32)
@@ -255,7 +256,9 @@ def shifted_columns(frames: np.ndarray, mask: np.ndarray, shifts: np.ndarray, sa
         columns[k] = read_at(frame, at_cols, at_rows)
         clipped = frame >= saturation_level
         if clipped.any():
-            near_clip = read_at(clipped.view(np.uint8), at_cols, at_rows, interpolation=cv2.INTER_LINEAR) > 0
+            # Grown by a pixel, read bilinearly (2 x 2): the bicubic's 4 x 4.
+            grown = cv2.dilate(clipped.view(np.uint8), np.ones((3, 3), np.uint8))
+            near_clip = read_at(grown, at_cols, at_rows, interpolation=cv2.INTER_LINEAR) > 0
             np.maximum(columns[k], np.float32(saturation_level), out=columns[k], where=near_clip)
 
     parallel.map_pieces(one_frame, range(len(frames)))
@@ -275,9 +278,9 @@ MIN_REGISTERED_PIXELS = 1000
 def frame_registration(frames: np.ndarray, gains: np.ndarray | None, ambient: np.ndarray, mask: np.ndarray,
                        saturation_level: float, lights: LightSet, heights: np.ndarray | None,
                        x: np.ndarray | None, y: np.ndarray | None,
-                       rejection: RejectionSettings) -> tuple[np.ndarray, int]:
-    """Each frame's shift ``(K, 2)`` (column, row pixels) from the frames' mean pose, and
-    the rounds it took (``register.frame_shifts``), told from the mask's box with the
+                       rejection: RejectionSettings) -> tuple[np.ndarray, int, bool]:
+    """Each frame's shift ``(K, 2)`` (column, row pixels) from the frames' mean pose, the
+    rounds it took and whether they converged (``register.frame_shifts``), told from the mask's box with the
     pipeline's own robust solve; ``heights`` (H, W) mm where the lights are near."""
     box = bounding_box(mask)
     stack = np.s_[:, box[0], box[1]]
@@ -287,7 +290,7 @@ def frame_registration(frames: np.ndarray, gains: np.ndarray | None, ambient: np
     inner = cv2.erode(mask[box].astype(np.uint8), kernel) > 0
     inner &= ~saturated.any(axis=0)
     if len(frames) < register.MIN_VALUES or np.count_nonzero(inner) < MIN_REGISTERED_PIXELS:
-        return np.zeros((len(frames), 2)), 0  # nothing to tell the shifts from
+        return np.zeros((len(frames), 2)), 0, False  # nothing to tell the shifts from
     width = signal.shape[2]
 
     def at_pixels(places: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -618,9 +621,9 @@ def _reconstruct(
     shifts = None
     if settings.register_frames:
         clock = time.perf_counter()
-        shifts, rounds = frame_registration(frames, gains, ambient_frame, mask, saturation_level, lights,
-                                            smooth_depth, x, y, settings.rejection())
-        registration = {"frame_shifts_px": np.round(shifts, 3).tolist(), "rounds": rounds,
+        shifts, rounds, converged = frame_registration(frames, gains, ambient_frame, mask, saturation_level,
+                                                       lights, smooth_depth, x, y, settings.rejection())
+        registration = {"frame_shifts_px": np.round(shifts, 3).tolist(), "rounds": rounds, "converged": converged,
                         "applied": bool(np.abs(shifts).max() >= MIN_REGISTERED_SHIFT_PX)}
         if not registration["applied"]:
             shifts = None

@@ -54,8 +54,10 @@ _MAP_WIDTH = 4096
 Fit = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
-def frame_shifts(signal: np.ndarray, pixels: np.ndarray, light_matrix: np.ndarray, fit: Fit) -> tuple[np.ndarray, int]:
-    """Each frame's shift from the frames' mean pose, and the Gauss-Newton rounds it took.
+def frame_shifts(signal: np.ndarray, pixels: np.ndarray, light_matrix: np.ndarray,
+                 fit: Fit) -> tuple[np.ndarray, int, bool]:
+    """Each frame's shift from the frames' mean pose, the Gauss-Newton rounds it took, and
+    whether they converged.
 
     Parameters
     ----------
@@ -76,6 +78,9 @@ def frame_shifts(signal: np.ndarray, pixels: np.ndarray, light_matrix: np.ndarra
         (column, row) pixels: frame ``k`` shows the finger that far right of and below its
         mean pose; their mean is zero.
     rounds : int
+    converged : bool
+        The last round moved no shift by ``CONVERGED_PX`` or more (a finger that moved by
+        several pixels may not get there in ``MAX_ROUNDS``: its shifts are the nearest found).
     """
     count = len(signal)
     rows, cols = np.nonzero(_lattice(pixels))
@@ -95,7 +100,7 @@ def frame_shifts(signal: np.ndarray, pixels: np.ndarray, light_matrix: np.ndarra
         valid, predicted = fit(values, places)
         residual, informative = _residuals(values, valid, predicted)
         if not informative.any():
-            break
+            return shifts, rounds, False
         gradients, residual = gradients[..., informative], residual[:, informative]
         normal = _normal_matrix(gradients, valid[:, informative], np.asarray(light_matrix, dtype=np.float64))
         # The shifts' mean held at zero: a penalty on it, scaled like the equations.
@@ -104,12 +109,12 @@ def frame_shifts(signal: np.ndarray, pixels: np.ndarray, light_matrix: np.ndarra
         try:
             step = np.linalg.solve(normal, right).reshape(count, 2)
         except np.linalg.LinAlgError:  # too few pixels to tell the shifts
-            return np.zeros((count, 2)), rounds
+            return np.zeros((count, 2)), rounds, False
         shifts -= step
         shifts -= shifts.mean(axis=0)
         if np.abs(step).max() < CONVERGED_PX:
-            break
-    return shifts, rounds
+            return shifts, rounds, True
+    return shifts, rounds, False
 
 
 def mean_pose_mask(mask: np.ndarray, shifts: np.ndarray) -> np.ndarray:
@@ -128,8 +133,9 @@ def mean_pose_mask(mask: np.ndarray, shifts: np.ndarray) -> np.ndarray:
     kept = inside.copy()
     for shift in shifts:
         moved = np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]]])
+        # Beyond the image the mask repeats its edge: the finger runs on past the frame.
         np.minimum(kept, cv2.warpAffine(inside, moved, inside.shape[::-1], flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                        borderMode=cv2.BORDER_CONSTANT), out=kept)
+                                        borderMode=cv2.BORDER_REPLICATE), out=kept)
     out = np.zeros(mask.shape, dtype=bool)
     out[window] = kept >= 128
     return out
@@ -190,14 +196,15 @@ def _with_gradients(image: np.ndarray) -> np.ndarray:
     return cv2.merge([image, *(cv2.Sobel(image, cv2.CV_32F, dx, dy, ksize=3, scale=0.125) for dx, dy in ((1, 0), (0, 1)))])
 
 
-def read_at(image: np.ndarray, cols: np.ndarray, rows: np.ndarray, *, interpolation: int = cv2.INTER_CUBIC,
-            fill: float = 0.0) -> np.ndarray:
+def read_at(image: np.ndarray, cols: np.ndarray, rows: np.ndarray, *,
+            interpolation: int = cv2.INTER_CUBIC) -> np.ndarray:
     """``image`` ``(h, w)`` or ``(h, w, C)`` interpolated at the fractional places ``(cols,
-    rows)`` ``(n,)``: ``(n,)`` or ``(n, C)`` float32 (``fill`` beyond the image)."""
+    rows)`` ``(n,)``: ``(n,)`` or ``(n, C)`` float32. Beyond the image its edge repeats: the
+    finger runs on past the frame's bottom edge (zeros there would pull the last rows'
+    values down, and the bicubic's overshoot push the next ones up)."""
     n = cols.size
     width = min(n, _MAP_WIDTH) or 1
     padded = -(-n // width) * width
     maps = [np.resize(np.asarray(places, np.float32), padded).reshape(-1, width) for places in (cols, rows)]
-    out = cv2.remap(np.asarray(image, np.float32), *maps, interpolation, borderMode=cv2.BORDER_CONSTANT,
-                    borderValue=fill)
+    out = cv2.remap(np.asarray(image, np.float32), *maps, interpolation, borderMode=cv2.BORDER_REPLICATE)
     return out.reshape(padded, *image.shape[2:])[:n]
