@@ -33,18 +33,13 @@ from bench.calibrated_rig import add_argument as add_rig_argument
 from bench.reconstruct import SCENES, render
 
 
-def true_shifts_px(offsets_mm: np.ndarray, pixel_pitch_mm: float) -> np.ndarray:
-    """The frames' offsets (x, y mm) as image shifts (column, row pixels) about their mean."""
-    shifts = np.stack([offsets_mm[:, 0], -offsets_mm[:, 1]], axis=1) / pixel_pitch_mm
-    return shifts - shifts.mean(axis=0)
-
-
 def run(scene_name: str, size: str, tremor_mm: float, rig: str) -> list[dict]:
     scene = copy.deepcopy(SCENES[scene_name])
     scene["simulator"]["tremor_mm"] = tremor_mm
     _, world, inputs = render(scene, size, rig)
     truth = world.ground_truth()
-    true = true_shifts_px(world.capture_offsets_mm(), inputs.pixel_pitch_mm)
+    true = world.capture_shifts_px()
+    true -= true.mean(axis=0)  # about their mean, as the registration's are
     slope = slope_deg(world.surface.smooth_normals)
     rows = []
     for register in (False, True):

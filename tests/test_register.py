@@ -35,11 +35,10 @@ def trembling():
 
 
 def test_the_shifts_found_are_the_fingers_own(trembling):
-    config, world, *_ = trembling
+    _, world, *_ = trembling
     result = solve(*trembling, register=True)
     found = np.array(result.figures["registration"]["frame_shifts_px"])
-    offsets_px = world.capture_offsets_mm() / config.rig.pixel_pitch_mm
-    true = np.stack([offsets_px[:, 0], -offsets_px[:, 1]], axis=1)  # (x, y up) -> (column, row)
+    true = world.capture_shifts_px()
     true -= true.mean(axis=0)
     assert result.figures["registration"]["applied"] and result.figures["registration"]["converged"]
     assert np.abs(true).max() > 0.5  # a shake the pipeline must notice
@@ -70,18 +69,18 @@ def test_a_still_finger_is_read_where_it_is():
 
 
 def test_the_truth_is_where_the_capture_had_the_finger():
-    config, world, *_ = capture(0.05, reflectance="lambertian")
-    offsets = world.capture_offsets_mm()
-    assert offsets.shape == (len(world.leds), 2)  # the LED frames', not the ambient frame's
+    _, world, *_ = capture(0.05, reflectance="lambertian")
+    shifts = world.capture_shifts_px()
+    assert shifts.shape == (len(world.leds), 2)  # the LED frames', not the ambient frame's
     truth = world.ground_truth()
-    mean_x, mean_y = offsets.mean(axis=0) / config.rig.pixel_pitch_mm
+    mean_col, mean_row = shifts.mean(axis=0)
     rest = world.surface.mask
     # Across, the outline's centre; along, its edge at the tip (the finger leaves the image
     # at the bottom), each row's first pixel averaged over the columns.
-    assert np.nonzero(truth["mask"])[1].mean() - np.nonzero(rest)[1].mean() == pytest.approx(mean_x, abs=0.05)
+    assert np.nonzero(truth["mask"])[1].mean() - np.nonzero(rest)[1].mean() == pytest.approx(mean_col, abs=0.05)
     columns = truth["mask"].any(axis=0) & rest.any(axis=0)
     tip_rows = [np.argmax(mask[:, columns], axis=0).mean() for mask in (truth["mask"], rest)]
-    assert tip_rows[0] - tip_rows[1] == pytest.approx(-mean_y, abs=0.2)
+    assert tip_rows[0] - tip_rows[1] == pytest.approx(mean_row, abs=0.2)
     assert np.isnan(truth["normals"][~truth["mask"]]).all()
     np.testing.assert_allclose(np.linalg.norm(truth["normals"][truth["mask"]], axis=-1), 1.0, atol=1e-5)
 

@@ -20,7 +20,7 @@ from appliance.config import AppConfig, SceneConfig
 from appliance.errors import BadInput, CameraTimeout
 from appliance.hardware.interfaces import Camera, Frame, LedController, monotonic_s
 from appliance.simulation.finger import FingerSurface, TruthPrint, finger_pattern, make_finger, truth_print
-from appliance.simulation.motion import PoseOffset, apply_pose, pose_at, posed_truth
+from appliance.simulation.motion import PoseOffset, apply_pose, image_shift_px, pose_at, posed_truth
 from appliance.simulation.render import Led, ambient_radiance, camera_resolved, expose, light_transport
 
 
@@ -205,11 +205,13 @@ class SimulatedWorld:
         """The finger's rolled print at 500 ppi: what a contact scanner would give."""
         return truth_print(self.scene, self.surface.pattern)
 
-    def capture_offsets_mm(self) -> np.ndarray:
-        """``(n, 2)``: the finger's sideways offset (x, y mm) in each frame of the last run of
-        lit frames, at most the last one a LED (a capture's LED frames); none before any."""
+    def capture_shifts_px(self) -> np.ndarray:
+        """``(n, 2)``: how far the finger lay from rest in the image (column, row pixels) in
+        each frame of the last run of lit frames, at most the last one a LED (a capture's
+        LED frames); none before any."""
         with self._lock:
-            return np.array(self._lit_offsets_mm, dtype=float).reshape(-1, 2)
+            offsets_mm = np.array(self._lit_offsets_mm, dtype=float).reshape(-1, 2)
+        return image_shift_px(offsets_mm, self.pixel_pitch_mm)
 
     def ground_truth(self) -> dict[str, np.ndarray]:
         """The finger as the camera can resolve it: depth (mm) and albedo at its pixels,
@@ -219,11 +221,10 @@ class SimulatedWorld:
         of their sideways offsets (the tremor's, and the script's if it had not settled),
         which is the pose a reconstruction of them shows; at rest before any."""
         surface = self.surface
-        offsets = self.capture_offsets_mm()
-        x_mm, y_mm = (float(value) for value in offsets.mean(axis=0)) if len(offsets) else (0.0, 0.0)
+        shifts = self.capture_shifts_px()
+        shift_px = tuple(float(value) for value in shifts.mean(axis=0)) if len(shifts) else (0.0, 0.0)
         normals = camera_resolved(surface.normals, surface.albedo, surface.mask, self.scene.camera_blur_px)
-        return posed_truth(normals, surface.height_mm, surface.albedo, surface.mask,
-                           shift_px=(x_mm / self.pixel_pitch_mm, -y_mm / self.pixel_pitch_mm))
+        return posed_truth(normals, surface.height_mm, surface.albedo, surface.mask, shift_px=shift_px)
 
 
 class SimulatedLedController(LedController):

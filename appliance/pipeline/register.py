@@ -19,7 +19,7 @@ gradients, in normal equations of 2K unknowns whose right side is the fit's own 
 against the gradients. A shift common to every frame leaves every pixel's values
 consistent, so it cannot be seen: the solve holds the shifts' mean at zero, and the
 registered frames show the finger at its mean pose. Gauss-Newton, the values and
-gradients read at the shifted places between rounds, converges in two or three rounds to
+gradients read at the shifted places between rounds, converges in three or four rounds to
 a few hundredths of a pixel.
 """
 
@@ -89,6 +89,8 @@ def frame_shifts(signal: np.ndarray, pixels: np.ndarray, light_matrix: np.ndarra
     with_gradients = parallel.map_pieces(_with_gradients, list(signal))
     shifts = np.zeros((count, 2))
     mean_rows = np.kron(np.ones((1, count)), np.eye(2))
+    # Single precision: the equations' sums run over some ten thousand pixels.
+    lights = np.asarray(light_matrix, dtype=np.float32)
     rounds = 0
     for rounds in range(1, MAX_ROUNDS + 1):
         def at_shifts(k: int) -> np.ndarray:
@@ -102,7 +104,7 @@ def frame_shifts(signal: np.ndarray, pixels: np.ndarray, light_matrix: np.ndarra
         if not informative.any():
             return shifts, rounds, False
         gradients, residual = gradients[..., informative], residual[:, informative]
-        normal = _normal_matrix(gradients, valid[:, informative], np.asarray(light_matrix, dtype=np.float64))
+        normal = _normal_matrix(gradients, valid[:, informative], lights)
         # The shifts' mean held at zero: a penalty on it, scaled like the equations.
         normal += mean_rows.T @ mean_rows * (np.trace(normal) / (2 * count))
         right = np.einsum("kin,kn->ki", gradients, residual).reshape(-1).astype(np.float64)
@@ -153,22 +155,21 @@ def _residuals(values: np.ndarray, valid: np.ndarray, predicted: np.ndarray) -> 
     return residual, informative
 
 
-def _normal_matrix(gradients: np.ndarray, valid: np.ndarray, light_matrix: np.ndarray) -> np.ndarray:
+def _normal_matrix(gradients: np.ndarray, valid: np.ndarray, lights: np.ndarray) -> np.ndarray:
     """``sum_x G(x)^T Q_V(x) G(x)`` ``(2K, 2K)`` over the pixels, ``V`` each pixel's kept values.
 
     With ``W`` the kept values' indicator, ``Q_V = W - W L S^-1 L^T W``, ``S = L^T W L``:
     a block-diagonal sum of the kept gradients' products, less ``A^T S^-1 A`` with
-    ``A = L^T W G`` (3, 2K) a pixel, every pixel's 3 x 3 ``S`` inverted in closed form.
+    ``A = L^T W G`` (3, 2K) a pixel, every pixel's 3 x 3 ``S`` inverted in closed form;
+    ``lights`` is ``L`` (K, 3) float32, ``gradients`` (K, 2, n) and ``valid`` (K, n).
     """
     count, pixels = valid.shape
-    # Single precision: sums over some ten thousand pixels, for a Gauss-Newton matrix.
     weight = valid.astype(np.float32)
     weighted = gradients * weight[:, None, :]  # (K, 2, n)
     normal = np.zeros((2 * count, 2 * count))
     for k in range(count):
         block = np.s_[2 * k : 2 * k + 2]
         normal[block, block] = weighted[k] @ gradients[k].T
-    lights = light_matrix.astype(np.float32)
     # A[c] (2K, n): A[c, (k, i), x] = L[k, c] w_k g_ki(x)
     across = [(lights[:, c, None, None] * weighted).reshape(2 * count, pixels) for c in range(3)]
     products = [lights[:, a] * lights[:, b] for a, b in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))]

@@ -38,6 +38,13 @@ def pose_at(motion: FingerMotionConfig, elapsed_s: float) -> PoseOffset:
     return PoseOffset(x, y, z)
 
 
+def image_shift_px(offsets_mm: np.ndarray, pixel_pitch_mm: float) -> np.ndarray:
+    """Sideways offsets ``(..., 2)`` (x right, y up, mm) as image shifts ``(..., 2)``
+    (column, row pixels: rows run down)."""
+    offsets_mm = np.asarray(offsets_mm, dtype=float)
+    return np.stack([offsets_mm[..., 0], -offsets_mm[..., 1]], axis=-1) / pixel_pitch_mm
+
+
 def apply_pose(
     radiance: np.ndarray, pose: PoseOffset, *, pixel_pitch_mm: float, magnification_per_mm: float = 0.0,
     defocus_px_per_mm: float = 0.0,
@@ -53,7 +60,7 @@ def apply_pose(
     rows, cols = radiance.shape
     scale = 1.0 + pose.z_mm * magnification_per_mm
     centre_col, centre_row = (cols - 1) / 2.0, (rows - 1) / 2.0
-    shift_col, shift_row = pose.x_mm / pixel_pitch_mm, -pose.y_mm / pixel_pitch_mm
+    shift_col, shift_row = image_shift_px((pose.x_mm, pose.y_mm), pixel_pitch_mm)
     matrix = np.array([
         [scale, 0.0, centre_col * (1 - scale) + shift_col],
         [0.0, scale, centre_row * (1 - scale) + shift_row],
