@@ -12,7 +12,8 @@ one capture on the calibrated rig of ``bench.reconstruct`` and reconstructs it t
 capture had the finger (the mean of its LED frames' offsets). It prints the normals' mean
 error on the skin sloping under 60°, the depth's RMS error there, the registration's
 error against the true shifts (RMS over the frames and both axes, pixels; the true shifts
-taken about their mean, as the registration's are), its rounds, whether the shifts were
+taken about their mean, as the registration's are), its rounds, whether it converged (and
+whether only after a pass on the frames' shading, ``register.frame_shifts``), whether the shifts were
 applied (all under 0.1 px: not), and the registration's and the whole reconstruction's
 seconds (one run each, so only a rough
 guide; ``bench.reconstruct`` times every stage against a baseline measured in the same
@@ -58,6 +59,8 @@ def run(scene_name: str, size: str, tremor_mm: float, rig: str) -> list[dict]:
             "true_rms_px": float(np.sqrt(np.mean(true**2))),
             "shift_error_px": float(np.sqrt(np.mean((found - true) ** 2))),
             "rounds": registration["rounds"] if registration else 0,
+            "converged": bool(registration and registration["converged"]),
+            "from_shading": bool(registration and registration["from_shading"]),
             "applied": bool(registration and registration["applied"]),
             "registration_s": result.timings_s.get("registration", 0.0),
             "total_s": elapsed,
@@ -67,15 +70,23 @@ def run(scene_name: str, size: str, tremor_mm: float, rig: str) -> list[dict]:
 
 def print_table(rows: list[dict]) -> None:
     header = (f"{'scene':<12}{'MP':>5}{'tremor mm':>11}{'registered':>12}{'mean deg':>10}{'depth um':>10}"
-              f"{'shifts px':>11}{'error px':>10}{'rounds':>8}{'applied':>9}{'reg s':>8}{'total s':>9}")
+              f"{'shifts px':>11}{'error px':>10}{'rounds':>8}{'converged':>11}{'applied':>9}{'reg s':>8}{'total s':>9}")
     print(header)
     print("-" * len(header))
     for r in rows:
         print(f"{r['scene']:<12}{r['size']:>5}{r['tremor_mm']:>11.3f}{'yes' if r['registered'] else 'no':>12}"
               f"{r['mean_deg']:>10.2f}{r['depth_um']:>10.1f}{r['true_rms_px']:>11.2f}{r['shift_error_px']:>10.3f}"
-              f"{r['rounds']:>8}{'yes' if r['applied'] else 'no':>9}{r['registration_s']:>8.3f}{r['total_s']:>9.3f}")
+              f"{r['rounds']:>8}{converged(r):>11}{'yes' if r['applied'] else 'no':>9}{r['registration_s']:>8.3f}"
+              f"{r['total_s']:>9.3f}")
     print("(shifts px: the frames' true shifts about their mean, RMS; error px: the registration's, against them;"
-          "\n unregistered, the error is the shifts themselves)")
+          "\n unregistered, the error is the shifts themselves; converged: 'shading' where the ridges' pass alone"
+          "\n did not and the shifts were told first from the blurred frames)")
+
+
+def converged(row: dict) -> str:
+    if not row["registered"]:
+        return "-"
+    return ("shading" if row["from_shading"] else "yes") if row["converged"] else "no"
 
 
 def main(argv: list[str] | None = None) -> int:

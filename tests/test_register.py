@@ -1,6 +1,7 @@
 """A trembling finger: the frames' shifts found from the frames, undone, and judged against
 the truth where the finger was."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -8,6 +9,7 @@ from appliance.config import AppConfig
 from appliance.hardware.simulated import SimulatedWorld
 from appliance.pipeline.evaluate import accuracy_figures
 from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct, shifted_columns
+from appliance.pipeline import register
 from appliance.pipeline.register import mean_pose_mask
 from appliance.reconstruction.inputs import rig_lights
 
@@ -44,6 +46,21 @@ def test_the_shifts_found_are_the_fingers_own(trembling):
     assert np.abs(true).max() > 0.5  # a shake the pipeline must notice
     # Measured 0.03 px RMS at 0.3 MP and 1.3 MP, under highlights and clipping too.
     assert np.sqrt(np.mean((found - true) ** 2)) < 0.08, (found, true)
+
+
+def test_a_finger_that_moved_pixels_is_registered_from_its_shading():
+    # 0.12 mm at 0.3 MP: 2.6 px RMS, up to 5 px, beyond the ridges' linearisation (their
+    # pass alone ended 2.5 px off, not converged, the normals 7.8 degrees off).
+    moved = capture(0.12, reflectance="lambertian")
+    result = solve(*moved, register=True)
+    registration = result.figures["registration"]
+    assert registration["from_shading"] and registration["converged"]
+    true = moved[1].capture_shifts_px()
+    true -= true.mean(axis=0)
+    assert np.sqrt(np.mean(true**2)) > 2
+    assert np.sqrt(np.mean((np.array(registration["frame_shifts_px"]) - true) ** 2)) < 0.1
+    still = mean_error_deg(capture(0.0, reflectance="lambertian"), register=True)
+    assert mean_error_deg(moved, register=True) < still + 0.15
 
 
 def mean_error_deg(captured, *, register: bool) -> float:
@@ -116,3 +133,18 @@ def test_a_value_within_the_bicubics_reach_of_a_clip_counts_as_clipped():
     reach[18:22, 23:27] = True
     assert (clipped == reach).all()
     np.testing.assert_allclose(columns[~clipped], 100, atol=1e-3)
+
+
+def test_a_shifted_read_is_opencvs_bicubic_read_everywhere():
+    # Fractions in 1/32 pixel, which cv2.remap reads exactly; the window reaches past the
+    # frame's edges on every side, where both repeat the edge.
+    rng = np.random.default_rng(5)
+    frame = rng.integers(0, 1024, (30, 40)).astype(np.uint16)
+    window = np.s_[0:30, 0:40]
+    for shift in ([0.40625, -0.71875], [-1.5, 2.0], [2.96875, 0.0]):
+        values, read = register.shifted_read(frame, window, np.array(shift))
+        rows, cols = np.mgrid[window].astype(np.float32)
+        expected = cv2.remap(frame.astype(np.float32), cols + np.float32(shift[0]), rows + np.float32(shift[1]),
+                             cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+        np.testing.assert_allclose(values, expected, rtol=0, atol=0.05)
+        assert read.shape == (33, 43)

@@ -29,7 +29,6 @@ from appliance.pipeline.lambertian import PixelSolution, RejectionSettings, pred
 from appliance.pipeline.lights import LightSet, check_not_degenerate
 from appliance.pipeline.mask import MIN_FINGER_AREA_FRACTION, segment_finger, without_rim
 from appliance.pipeline.quality import print_quality
-from appliance.pipeline.register import read_at
 from appliance.pipeline.ridges import PPI_500_MM, masked_blur
 from appliance.pipeline.unroll import rolled_print
 
@@ -242,24 +241,18 @@ def shifted_columns(frames: np.ndarray, mask: np.ndarray, shifts: np.ndarray, sa
     clipped: interpolated, it would be a mixture of the clip and the light and pass for
     neither.
     """
-    points = cv2.findNonZero(mask.astype(np.uint8))
-    cols, rows = points.reshape(-1, 2).T.astype(np.float32)
-    margin = int(np.ceil(np.abs(shifts).max())) + 3  # the bicubic's reach beyond the shift
     box = bounding_box(mask)
-    top, left = max(box[0].start - margin, 0), max(box[1].start - margin, 0)
-    window = np.s_[top : box[0].stop + margin, left : box[1].stop + margin]
-    columns = np.empty((len(frames), cols.size), dtype=np.float32)
+    inside = mask[box]
+    columns = np.empty((len(frames), np.count_nonzero(inside)), dtype=np.float32)
+    reach = np.ones((4, 4), np.uint8)
 
     def one_frame(k: int) -> None:
-        frame = frames[k][window]
-        at_cols, at_rows = cols + np.float32(shifts[k, 0] - left), rows + np.float32(shifts[k, 1] - top)
-        columns[k] = read_at(frame, at_cols, at_rows)
-        clipped = frame >= saturation_level
+        values, read = register.shifted_read(frames[k], box, shifts[k])
+        clipped = read >= saturation_level
         if clipped.any():
-            # Grown by a pixel, read bilinearly (2 x 2): the bicubic's 4 x 4.
-            grown = cv2.dilate(clipped.view(np.uint8), np.ones((3, 3), np.uint8))
-            near_clip = read_at(grown, at_cols, at_rows, interpolation=cv2.INTER_LINEAR) > 0
-            np.maximum(columns[k], np.float32(saturation_level), out=columns[k], where=near_clip)
+            near_clip = cv2.dilate(clipped.view(np.uint8), reach, anchor=(0, 0))[: values.shape[0], : values.shape[1]]
+            np.maximum(values, np.float32(saturation_level), out=values, where=near_clip.view(bool))
+        columns[k] = values[inside]
 
     parallel.map_pieces(one_frame, range(len(frames)))
     return columns
@@ -278,10 +271,10 @@ MIN_REGISTERED_PIXELS = 1000
 def frame_registration(frames: np.ndarray, gains: np.ndarray | None, ambient: np.ndarray, mask: np.ndarray,
                        saturation_level: float, lights: LightSet, heights: np.ndarray | None,
                        x: np.ndarray | None, y: np.ndarray | None,
-                       rejection: RejectionSettings) -> tuple[np.ndarray, int, bool]:
-    """Each frame's shift ``(K, 2)`` (column, row pixels) from the frames' mean pose, the
-    rounds it took and whether they converged (``register.frame_shifts``), told from the mask's box with the
-    pipeline's own robust solve; ``heights`` (H, W) mm where the lights are near."""
+                       rejection: RejectionSettings) -> register.FrameShifts:
+    """Each frame's shift from the frames' mean pose (``register.frame_shifts``), told
+    from the mask's box with the pipeline's own robust solve; ``heights`` (H, W) mm where
+    the lights are near."""
     box = bounding_box(mask)
     stack = np.s_[:, box[0], box[1]]
     signal, saturated = frame_signals(frames[stack], None if gains is None else gains[stack], ambient[box],
@@ -289,8 +282,8 @@ def frame_registration(frames: np.ndarray, gains: np.ndarray | None, ambient: np
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * REGISTRATION_RIM_PX + 1,) * 2)
     inner = cv2.erode(mask[box].astype(np.uint8), kernel) > 0
     inner &= ~saturated.any(axis=0)
-    if len(frames) < register.MIN_VALUES or np.count_nonzero(inner) < MIN_REGISTERED_PIXELS:
-        return np.zeros((len(frames), 2)), 0, False  # nothing to tell the shifts from
+    if len(frames) < register.MIN_FRAMES or np.count_nonzero(inner) < MIN_REGISTERED_PIXELS:
+        return register.FrameShifts(np.zeros((len(frames), 2)), 0, False, False)  # nothing to tell them from
     width = signal.shape[2]
 
     def at_pixels(places: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -621,9 +614,11 @@ def _reconstruct(
     shifts = None
     if settings.register_frames:
         clock = time.perf_counter()
-        shifts, rounds, converged = frame_registration(frames, gains, ambient_frame, mask, saturation_level,
-                                                       lights, smooth_depth, x, y, settings.rejection())
-        registration = {"frame_shifts_px": np.round(shifts, 3).tolist(), "rounds": rounds, "converged": converged,
+        found = frame_registration(frames, gains, ambient_frame, mask, saturation_level, lights, smooth_depth, x, y,
+                                   settings.rejection())
+        shifts = found.shifts
+        registration = {"frame_shifts_px": np.round(shifts, 3).tolist(), "rounds": found.rounds,
+                        "converged": found.converged, "from_shading": found.from_shading,
                         "applied": bool(np.abs(shifts).max() >= MIN_REGISTERED_SHIFT_PX)}
         if not registration["applied"]:
             shifts = None
