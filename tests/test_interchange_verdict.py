@@ -34,6 +34,8 @@ def test_a_good_print_is_accepted():
     ({"unsolved_fraction": 0.16}, "finger_unsolved"),
     ({"few_leds_fraction": 0.9}, "too_few_leds"),
     ({"motion_fraction": 0.004}, "finger_moved"),
+    ({"frames_aligned": False}, "finger_moved"),
+    ({"motion_fraction": 0.004, "frames_aligned": False}, "finger_moved"),
 ])
 def test_each_shortfall_has_its_reason(change, code):
     verdict = judge(GOOD.__class__(**{**GOOD.__dict__, **change}), Limits())

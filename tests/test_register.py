@@ -11,7 +11,9 @@ from appliance.pipeline.evaluate import accuracy_figures
 from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct, shifted_columns
 from appliance.pipeline import register
 from appliance.pipeline.register import mean_pose_mask
+from appliance.reconstruction.assess import assess
 from appliance.reconstruction.inputs import rig_lights
+from appliance.storage.capture_folder import CaptureData
 
 # The default camera (0.3 MP, 0.04 mm pixels): a tremor of 0.02 mm is half a pixel.
 TREMOR_MM = 0.02
@@ -61,6 +63,25 @@ def test_a_finger_that_moved_pixels_is_registered_from_its_shading():
     assert np.sqrt(np.mean((np.array(registration["frame_shifts_px"]) - true) ** 2)) < 0.1
     still = mean_error_deg(capture(0.0, reflectance="lambertian"), register=True)
     assert mean_error_deg(moved, register=True) < still + 0.15
+
+
+def test_frames_left_unaligned_are_retried_as_a_moved_finger(trembling, monkeypatch):
+    config, world, ambient, frames, lights = trembling
+    monkeypatch.setattr(register, "MAX_ROUNDS", 1)  # a half-pixel shake takes more than one round
+    result = solve(*trembling, register=True)
+    assert not result.figures["registration"]["converged"]
+    leds = list(range(1, len(frames) + 1))
+    quality = assess(result, CaptureData(frames=frames, lights=lights, bit_depth=world.bit_depth, led_numbers=leds),
+                     config.quality)
+    assert quality["frames_aligned"] is False and quality["verdict"] == "retry"
+    assert "finger_moved" in [reason["code"] for reason in quality["reasons"]]
+    # Converged, the same capture is not held to have moved.
+    monkeypatch.undo()
+    aligned = assess(solve(*trembling, register=True),
+                     CaptureData(frames=frames, lights=lights, bit_depth=world.bit_depth, led_numbers=leds),
+                     config.quality)
+    assert aligned["frames_aligned"] is True
+    assert "finger_moved" not in [reason["code"] for reason in aligned["reasons"]]
 
 
 def mean_error_deg(captured, *, register: bool) -> float:

@@ -33,6 +33,8 @@ class PrintFigures:
     unsolved_fraction: finger pixels left with fewer than three valid LEDs.
     few_leds_fraction: finger pixels solved from fewer than ``min_leds_per_pixel`` LEDs.
     motion_fraction: image fraction that changed between the ambient frames (None: unknown).
+    frames_aligned: whether the pipeline's registration converged on the LED frames' shifts
+    (None: not registered, or too few frames or finger pixels to tell them).
     """
 
     nfiq2: Nfiq2
@@ -40,6 +42,7 @@ class PrintFigures:
     unsolved_fraction: float
     few_leds_fraction: float
     motion_fraction: float | None = None
+    frames_aligned: bool | None = None
 
 
 def _reason(code: str, detail: str) -> dict[str, str]:
@@ -52,6 +55,9 @@ def judge(figures: PrintFigures, limits: Limits) -> dict[str, Any]:
     if figures.motion_fraction is not None and figures.motion_fraction > limits.max_motion_fraction:
         reasons.append(_reason("finger_moved", f"{figures.motion_fraction:.2%} of the image changed during "
                                f"the capture (at most {limits.max_motion_fraction:.2%}): hold the finger still"))
+    elif figures.frames_aligned is False:
+        reasons.append(_reason("finger_moved", "the LED frames could not be aligned: the finger moved too far "
+                               "between them; hold the finger still"))
     if figures.unsolved_fraction > limits.max_unsolved_fraction:
         reasons.append(_reason("finger_unsolved", f"{figures.unsolved_fraction:.1%} of the finger could not be "
                                f"measured (at most {limits.max_unsolved_fraction:.1%}): use more LEDs, hold the finger flatter"))

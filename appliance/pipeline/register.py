@@ -255,7 +255,7 @@ def _shading(signal: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.nda
     cut = np.s_[: rows * factor, : cols * factor]
 
     def blurred(image: np.ndarray) -> np.ndarray:
-        # Block means (OpenCV's area resize of an exact multiple), then the blur's rest.
+        # Block means (OpenCV's area resize of an exact multiple), then the blur on their grid.
         small = cv2.resize(np.ascontiguousarray(image[cut]), (cols, rows), interpolation=cv2.INTER_AREA)
         return cv2.GaussianBlur(small, (0, 0), sigma / factor, borderType=cv2.BORDER_CONSTANT)
 

@@ -32,12 +32,16 @@ def print_figures(result: Reconstruction, data: CaptureData, limits: Limits) -> 
     finger_pixels = max(int(result.mask.sum()), 1)
     few_leds = int((result.lights_used[result.mask] < limits.min_leds_per_pixel).sum())
     motion = (data.metadata.get("acceptance") or {}).get("changed_fraction")
+    registration = result.figures.get("registration")
+    # No rounds: too few frames or finger pixels to tell shifts from, which says nothing of motion.
+    aligned = registration["converged"] if registration and registration["rounds"] else None
     return PrintFigures(
         nfiq2=nfiq2,
         usable_area_mm2=result.figures.get("print", {}).get("usable_area_mm2", 0.0) if has_print else None,
         unsolved_fraction=result.figures["unsolved_pixels"] / finger_pixels,
         few_leds_fraction=few_leds / finger_pixels,
         motion_fraction=float(motion) if motion is not None else None,
+        frames_aligned=aligned,
     )
 
 
@@ -51,5 +55,6 @@ def assess(result: Reconstruction, data: CaptureData, quality: QualityConfig) ->
         "few_leds_fraction": round(figures.few_leds_fraction, 4),
         "usable_area_mm2": None if figures.usable_area_mm2 is None else round(figures.usable_area_mm2, 1),
         "motion_fraction": figures.motion_fraction,
+        "frames_aligned": figures.frames_aligned,
         "nfiq2_actionable": figures.nfiq2.actionable,
     }
