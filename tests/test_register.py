@@ -65,6 +65,23 @@ def test_a_finger_that_moved_pixels_is_registered_from_its_shading():
     assert mean_error_deg(moved, register=True) < still + 0.15
 
 
+def test_a_finger_too_broken_up_for_the_shading_pass_keeps_its_first_pass():
+    # Every third pixel of every third row (the rest clipped, say): no blur of the shading
+    # pass is mostly of finger, so it has no grid to work on (it crashed on an empty one).
+    rng = np.random.default_rng(3)
+    signal = rng.uniform(100, 200, (5, 240, 240)).astype(np.float32)
+    pixels = np.zeros((240, 240), bool)
+    pixels[::3, ::3] = True
+    lights = np.array([[0.5, 0, 0.87], [0, 0.5, 0.87], [-0.5, 0, 0.87], [0, -0.5, 0.87], [0, 0, 1.0]])
+
+    def no_model(values, places):  # every value kept, none predicted: the shifts never settle
+        return np.ones(values.shape, bool), np.zeros(values.shape, np.float32)
+
+    found = register.frame_shifts(signal, pixels, lights, no_model)
+    assert not found.converged and not found.from_shading
+    assert found.shifts.shape == (5, 2) and np.isfinite(found.shifts).all()
+
+
 def test_frames_left_unaligned_are_retried_as_a_moved_finger(trembling, monkeypatch):
     config, world, ambient, frames, lights = trembling
     monkeypatch.setattr(register, "MAX_ROUNDS", 1)  # a half-pixel shake takes more than one round

@@ -52,6 +52,8 @@ OUTLIER_RESIDUALS = 3.0
 # what it averages is of pixels.
 SHADING_SIGMA_SHARE = 1 / 64
 SHADING_MIN_WEIGHT = 0.9
+# Fewer grid pixels than this (a finger broken up by clipped spots) tell the shading's shifts poorly.
+SHADING_MIN_PIXELS = 200
 # A pixel's values tell a shift only beyond the three that fix its ``b``.
 MIN_VALUES = 4
 # Fewer frames tell no shift: of four values the robust solve drops the brightest, and the
@@ -240,7 +242,7 @@ def _shading(signal: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.nda
     """The frames blurred until no ridge is left, on a grid coarser by ``factor``: ``(K,
     h', w')`` float32, the grid's pixels to tell shifts from ``(h', w')`` bool, the
     factor, and each grid pixel's middle as a flat index into the frames ``(h' w',)``
-    (None if the finger is too small for a grid).
+    (None if the finger is too small or too broken up for a grid).
 
     Only ``pixels`` are blurred in (normalised convolution): the same weights in every
     frame make each blurred value the lights' product with one blurred ``b``, so the
@@ -262,6 +264,8 @@ def _shading(signal: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.nda
     weight = pixels.astype(np.float32)
     norm = blurred(weight)
     kept = norm >= SHADING_MIN_WEIGHT
+    if np.count_nonzero(kept) < SHADING_MIN_PIXELS:
+        return None
     scale = 1.0 / np.maximum(norm, np.float32(1e-6))
     frames = np.stack(parallel.map_pieces(lambda frame: blurred(frame * weight) * scale, list(signal)))
     middles = (np.arange(rows)[:, None] * factor + factor // 2) * width + (np.arange(cols) * factor + factor // 2)
