@@ -293,9 +293,11 @@ def frame_registration(frames: np.ndarray, gains: np.ndarray | None, ambient: np
     def fit(values: np.ndarray, places: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         where = at_pixels(places)
         samples = _samples(values, np.zeros(values.shape, dtype=bool), ambient[where], where, x, y)
-        at_heights = None if heights is None else heights[where]
-        directions, irradiance = lights_at(samples, lights, at_heights)
-        solution = solve_at_heights(samples, lights, at_heights, rejection)
+        # The lights made once for the solve and the prediction (a part of ``solve_at_heights``:
+        # the registration's pixels are fewer than ``NEAR_LIGHT_PIXELS``).
+        directions, irradiance = lights_at(samples, lights, None if heights is None else heights[where])
+        solution = solve_lambertian(samples.lit, samples.saturated, directions, dark_floor=samples.dark_floor,
+                                    irradiance=irradiance, settings=rejection)
         return solution.valid & solution.solved, predicted_values(solution, directions, irradiance)
 
     # The equations' matrix takes the lights as seen from the finger's middle.
