@@ -14,6 +14,7 @@ import zipfile
 
 import httpx
 import pytest
+import yaml
 
 from appliance.api import downloads
 from appliance.config import AppConfig
@@ -149,30 +150,44 @@ def slow_reader(daemon, url: str, *, bytes_per_s: float, stop: threading.Event) 
     return thread
 
 
+@pytest.fixture(scope="module")
+def one_slot_daemon(tmp_path_factory):
+    """A daemon with one download slot that drops a client after 1 s without progress, and
+    one stored capture: shared by the slow-client cases (each leaves the slot free)."""
+    folder = tmp_path_factory.mktemp("one_slot")
+    data = deep_merge(deep_merge(SMALL_RIG, private_state(folder)),
+                      {"api": {"download_slots": 1, "download_wait_s": 20, "download_send_timeout_s": 1}})
+    config = folder / "config.yaml"
+    config.write_text(yaml.safe_dump(data), encoding="utf-8")
+    with running_daemon(config) as daemon, httpx.Client(base_url=daemon.base, timeout=60) as client:
+        capture = wait_for_job(client, client.post("/v1/captures", json={}).headers["location"])
+        yield daemon, client, capture["id"]
+
+
 # A slot is held while the file is sent: a client that never read held it for good, one
 # answer sent as a single message (an .npy) was copied whole into the server's buffer and
 # the client never dropped, and a client reading 20 kB/s kept its slot for minutes; with
 # every slot so held no download was answered again.
 @pytest.mark.parametrize("path, bytes_per_s", [("capture.zip", 0), ("normals?format=npy", 0), ("capture.zip", 20_000)])
-def test_a_client_too_slow_for_its_download_is_dropped_and_frees_its_slot(write_config, path, bytes_per_s):
-    config = write_config({"api": {"download_slots": 1, "download_wait_s": 20, "download_send_timeout_s": 1}})
+def test_a_client_too_slow_for_its_download_is_dropped_and_frees_its_slot(one_slot_daemon, path, bytes_per_s):
+    daemon, client, capture_id = one_slot_daemon
+    logged_before = len(daemon.output)
     stop = threading.Event()
-    with running_daemon(config) as daemon, httpx.Client(base_url=daemon.base, timeout=60) as client:
-        capture = wait_for_job(client, client.post("/v1/captures", json={}).headers["location"])
-        url = f"/v1/captures/{capture['id']}/{path}"
-        reader = slow_reader(daemon, url, bytes_per_s=bytes_per_s, stop=stop)
-        try:
-            time.sleep(0.5)
-            started = time.monotonic()
-            answer = client.get(url)
-            waited_s = time.monotonic() - started
-        finally:
-            stop.set()
-            reader.join(5)
-        assert answer.status_code == 200 and waited_s < 15, (answer.status_code, waited_s)
-        assert client.get("/v1/status").status_code == 200
-    assert "the download was cut short" in daemon.output and "a response was cut short" in daemon.output
-    assert "ERROR" not in daemon.output and "Traceback" not in daemon.output, daemon.output[-3000:]
+    url = f"/v1/captures/{capture_id}/{path}"
+    reader = slow_reader(daemon, url, bytes_per_s=bytes_per_s, stop=stop)
+    try:
+        time.sleep(0.5)
+        started = time.monotonic()
+        answer = client.get(url)
+        waited_s = time.monotonic() - started
+    finally:
+        stop.set()
+        reader.join(5)
+    assert answer.status_code == 200 and waited_s < 15, (answer.status_code, waited_s)
+    assert client.get("/v1/status").status_code == 200
+    logged = daemon.output[logged_before:]
+    assert "the download was cut short" in logged and "a response was cut short" in logged, logged
+    assert "ERROR" not in logged and "Traceback" not in logged, logged[-3000:]
 
 
 def test_sigterm_answers_the_downloads_waiting_for_a_slot_and_exits_cleanly(write_config):
