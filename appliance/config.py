@@ -25,7 +25,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 from firmware_protocol.constants import HEARTBEAT_PERIOD_MS, HOST_ACK_TIMEOUT_MS, HOST_RETRIES, WATCHDOG_TIMEOUT_MS
 
 from appliance.errors import ConfigError
-from appliance.validation import NO_CONTROL_CHARACTERS, PITCH_RANGE_MM
+from appliance.validation import NO_CONTROL_CHARACTERS, PITCH_RANGE_MM, read_limited
 
 SYSTEM_CONFIG = Path("/etc/appliance/config.yaml")
 
@@ -806,6 +806,10 @@ def describe_problem(error: dict[str, Any]) -> str:
     return f"{key} = {_shown(value)}: {error['msg']}"
 
 
+# A configuration is a few kilobytes; this bounds what a mistyped path (a device) may cost.
+MAX_CONFIG_BYTES = 1024 * 1024
+
+
 def load_config(explicit: str | os.PathLike[str] | None = None) -> tuple[AppConfig, str]:
     """Load and validate the configuration.
 
@@ -819,7 +823,7 @@ def load_config(explicit: str | os.PathLike[str] | None = None) -> tuple[AppConf
     else:
         source = str(path)
         try:
-            text = path.read_text(encoding="utf-8")
+            text = read_limited(path, limit=MAX_CONFIG_BYTES).decode("utf-8")
         except OSError as exc:
             raise ConfigError(f"cannot read configuration {path}: {exc.strerror}") from None
         except UnicodeDecodeError as exc:

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import math
+import os
 import re
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +20,25 @@ PITCH_RANGE_MM = (1e-3, 0.25)
 # Text without C0 control characters or DEL, as a pattern (for pydantic's ``pattern=``):
 # what ANSI/NIST-ITL fields can hold, their separators being 0x1C-0x1F.
 NO_CONTROL_CHARACTERS = r"^[^\x00-\x1f\x7f]*$"
+
+
+def read_limited(path: str | os.PathLike[str], *, limit: int) -> bytes:
+    """The bytes of the regular file at ``path``, at most ``limit`` of them.
+
+    Raises ``OSError`` (its ``strerror`` says what is wrong) for a file that cannot be
+    opened, is not a regular file, or holds more than ``limit`` bytes: a path an operator
+    points at ``/dev/zero`` or a FIFO would otherwise be read for ever, or block.
+    """
+    # Non-blocking, so that opening a FIFO without a writer returns at once (to be refused).
+    descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    if not stat.S_ISREG(os.fstat(descriptor).st_mode):
+        os.close(descriptor)
+        raise OSError(errno.EINVAL, "not a regular file")
+    with os.fdopen(descriptor, "rb") as handle:
+        data = handle.read(limit + 1)
+    if len(data) > limit:
+        raise OSError(errno.EFBIG, f"larger than the {limit} bytes such a file may hold")
+    return data
 
 
 def has_control_characters(text: str) -> bool:
@@ -59,11 +81,10 @@ def versioned_document(folder: Path, name: str, *, format_name: str, version: in
     path = Path(folder) / name
     if not path.is_file():
         raise BadInput(f"{folder} has no {name}")
-    if path.stat().st_size > MAX_DOCUMENT_BYTES:
-        raise BadInput(f"{name} is {path.stat().st_size} bytes; a {format_name} document has at most "
-                       f"{MAX_DOCUMENT_BYTES}")
     try:
-        document = json.loads(path.read_text(encoding="utf-8"))
+        document = json.loads(read_limited(path, limit=MAX_DOCUMENT_BYTES).decode("utf-8"))
+    except OSError as exc:
+        raise BadInput(f"cannot read {name} as a {format_name} document: {exc.strerror}") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise BadInput(f"{name} is not valid JSON: {exc}") from None
     except RecursionError:

@@ -44,6 +44,7 @@ from appliance.storage.calibration import CalibrationStore
 from appliance.simulation import targets
 from appliance.simulation.render import expose
 from appliance.storage.capture_folder import read_image, read_images
+from appliance.validation import MAX_DOCUMENT_BYTES, read_limited
 
 
 def parse_corners(text: str) -> tuple[int, int]:
@@ -125,10 +126,12 @@ SHORT_EXPOSURE_FOLDER = "short"
 def read_placement_height(folder: Path) -> float:
     path = folder / "placement.json"
     try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
+        meta = json.loads(read_limited(path, limit=MAX_DOCUMENT_BYTES).decode("utf-8"))
         height = meta["centre_z_mm"]
     except FileNotFoundError:
         raise BadInput(f"{folder.name}: placement.json is missing (it gives centre_z_mm)") from None
+    except OSError as exc:
+        raise BadInput(f"{folder.name}: cannot read placement.json: {exc.strerror}") from None
     except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
         raise BadInput(f"{folder.name}: placement.json must be an object with a number centre_z_mm") from None
     if isinstance(height, bool) or not isinstance(height, (int, float)) or not np.isfinite(height):

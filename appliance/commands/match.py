@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 from appliance.errors import BadInput
+from appliance.validation import read_limited
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -19,10 +20,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(handler=run)
 
 
-def _read(path: Path) -> bytes:
+def _read(path: Path, *, limit: int) -> bytes:
+    """The print or template at ``path`` (a results folder's print), at most ``limit`` bytes
+    (the API's upload limit, ``api.max_body_bytes``)."""
     file = path / "fingerprint.png" if path.is_dir() else path
     try:
-        return file.read_bytes()
+        return read_limited(file, limit=limit)
     except OSError as exc:
         raise BadInput(f"cannot read {file}: {exc.strerror}") from None
 
@@ -31,8 +34,9 @@ def run(args: argparse.Namespace, config_loader) -> int:
     from appliance.interchange.matching import minutiae_of, verify
 
     config = config_loader()
-    probe, probe_kind = minutiae_of(_read(args.a), what=str(args.a))
-    reference, reference_kind = minutiae_of(_read(args.b), what=str(args.b))
+    limit = config.api.max_body_bytes
+    probe, probe_kind = minutiae_of(_read(args.a, limit=limit), what=str(args.a))
+    reference, reference_kind = minutiae_of(_read(args.b, limit=limit), what=str(args.b))
     result = verify(probe, reference, threshold=config.quality.match_threshold)
     print(json.dumps({"a": probe_kind, "b": reference_kind, **result}))
     return 0

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from appliance.errors import BadInput, ConfigError, NotFound
+from appliance.validation import read_limited
 
 Role = Literal["reader", "operator"]
 ROLES: tuple[Role, ...] = ("reader", "operator")
@@ -32,12 +33,18 @@ def _digest(key: str) -> str:
     return hashlib.sha256(key.encode("utf-8", "surrogateescape")).hexdigest()
 
 
+# About 200 bytes a key: room for thousands.
+MAX_KEY_FILE_BYTES = 1024 * 1024
+
+
 def _read_entries(path: Path) -> list[dict[str, Any]]:
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(read_limited(path, limit=MAX_KEY_FILE_BYTES).decode("utf-8"))
     except FileNotFoundError:
         return []
-    except (OSError, ValueError) as exc:
+    except OSError as exc:
+        raise ConfigError(f"cannot read API keys {path}: {exc.strerror}") from None
+    except ValueError as exc:  # not UTF-8, or not JSON
         raise ConfigError(f"cannot read API keys {path}: {exc}") from None
     entries = data.get("keys") if isinstance(data, dict) else None
     if not isinstance(entries, list):

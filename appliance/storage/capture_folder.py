@@ -9,6 +9,7 @@ count is checked before any image is read, and ``.npy`` files are never unpickle
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,7 @@ import numpy as np
 from appliance.calibration.record import CalibrationRecord, read_record, write_record
 from appliance.errors import BadInput
 from appliance.interchange.fingers import check_subject, finger_position
-from appliance.validation import PITCH_RANGE_MM, in_range, versioned_document
+from appliance.validation import MAX_DOCUMENT_BYTES, PITCH_RANGE_MM, in_range, read_limited, versioned_document
 from appliance.pipeline.lights import LightSet
 
 CAPTURE_FORMAT = "fingerprint-capture"
@@ -387,7 +388,7 @@ def read_diligent_folder(
         if not required.is_file():
             raise BadInput(f"{folder} has no {required.name}")
     try:
-        names = [line.strip() for line in names_file.read_text(encoding="utf-8").splitlines() if line.strip()]
+        names = [line.strip() for line in _small_text(names_file).splitlines() if line.strip()]
     except UnicodeDecodeError as exc:
         raise BadInput(f"filenames.txt is not UTF-8 text ({exc})") from None
     check_led_count(len(names), max_leds, what="filenames.txt")
@@ -428,9 +429,17 @@ def read_diligent_folder(
     )
 
 
+def _small_text(path: Path) -> str:
+    """The text of one of a folder's small text files (``MAX_DOCUMENT_BYTES`` at most)."""
+    try:
+        return read_limited(path, limit=MAX_DOCUMENT_BYTES).decode("utf-8")
+    except OSError as exc:
+        raise BadInput(f"cannot read {path.name}: {exc.strerror}") from None
+
+
 def _read_table(path: Path, *, columns: int | None) -> np.ndarray:
     try:
-        table = np.loadtxt(path, dtype=float, encoding="utf-8", ndmin=2)  # a column stays a column
+        table = np.loadtxt(io.StringIO(_small_text(path)), dtype=float, ndmin=2)  # a column stays a column
     except (ValueError, UnicodeDecodeError) as exc:
         raise BadInput(f"{path.name}: not a table of numbers ({exc})") from None
     if columns is not None and table.shape[1] != columns:

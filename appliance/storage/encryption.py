@@ -13,16 +13,19 @@ from cryptography.exceptions import InvalidTag
 from cryptography.hazmat.primitives.ciphers.aead import AESGCM
 
 from appliance.errors import ConfigError
+from appliance.validation import read_limited
 
 MAGIC = b"APPENC1\n"
 NONCE_BYTES = 12
 KEY_BYTES = 32
+# 64 hex digits and some whitespace at most.
+KEY_FILE_BYTES = 256
 
 
 def read_key(path: Path) -> bytes:
     """A 32-byte key from ``path``: raw bytes, or 64 hex digits (with optional whitespace)."""
     try:
-        data = Path(path).read_bytes()
+        data = read_limited(path, limit=KEY_FILE_BYTES)
     except OSError as exc:
         raise ConfigError(f"cannot read encryption key {path}: {exc.strerror}") from None
     if len(data) == KEY_BYTES:
