@@ -219,6 +219,9 @@ def _gain_base64(kind: str) -> str:
     ({"leds": [{"led": 2, "relative_intensity": 1e-320}]}, None, "relative intensity 1e-320 is outside 0.001-1000"),
     ({"created_utc": "yesterday"}, None, "created_utc 'yesterday' is not an ISO 8601 instant"),
     ({"leds": [{"led": 9, "relative_intensity": 1.0}]}, None, "LED 9 is not on this ring of 7"),
+    # Accepted as healthy before, and every capture then failed in the solve.
+    ({"leds": [{"led": n, "position_mm": [0, 0, 30]} for n in range(1, 8)]}, None,
+     "as placed, the LEDs' light directions are degenerate (coplanar)"),
     # The map uploaded under the LED's name, not the file's: it said "gain_led1.npy is missing".
     ({"leds": [{"led": 1, "gain": "gain_led1.npy"}]}, {"led1": "npy"},
      "LED 1: its gain gain_led1.npy is the gain map 'gain_led1', which gain_maps does not hold (it holds 'led1')"),

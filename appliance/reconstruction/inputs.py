@@ -14,7 +14,7 @@ from appliance.calibration.apply import apply_calibration, calibrated_gains, cal
 from appliance.calibration.record import CalibrationRecord, read_record_if_present
 from appliance.config import AppConfig, PipelineConfig
 from appliance.errors import BadInput, CalibrationUnusable, InvalidCalibration
-from appliance.pipeline.lights import LightSet
+from appliance.pipeline.lights import LightSet, check_not_degenerate
 from appliance.pipeline.reconstruct import ReconstructionSettings
 from appliance.storage.capture_folder import CaptureData
 
@@ -70,6 +70,13 @@ def calibration_problems(record: CalibrationRecord, config: AppConfig) -> list[s
             problems.append(f"LED {number} is placed at {np.round(vector, 3).tolist()}, not above the reference plane")
         if not (np.isfinite(intensity) and intensity > 0):
             problems.append(f"LED {number}'s intensity is {intensity}")
+    if not problems:
+        # LEDs placed at one point (or on one line through the finger) light it from one
+        # direction: every capture would fail in the solve.
+        try:
+            check_not_degenerate(lights)
+        except BadInput as exc:
+            problems.append(f"as placed, the LEDs' {exc.detail.removeprefix('the ')}")
     return problems
 
 
