@@ -63,6 +63,10 @@ TEMPERATURE_ABSENT = -0x8000
 """Wire temperature when the controller has no sensor."""
 
 MAX_SERIAL_CHARS = 32
+# ``Status.lit_mask`` has a bit for each LED: a controller drives at most this many.
+MAX_LEDS = 32
+# Hundredths of a degree: below absolute zero no sensor reads.
+MIN_TEMPERATURE_CENTI_C = -27315
 
 
 def _name(code: int) -> str:
@@ -247,8 +251,9 @@ class Info:
             raise MalformedMessage(f"INFO serial number cut short: {len(serial)} of {serial_length} bytes")
         if not all(0x20 <= byte <= 0x7E for byte in serial):
             raise MalformedMessage(f"INFO serial number is not printable ASCII: {serial!r}")
-        if led_count == 0:
-            raise MalformedMessage("INFO reports zero LEDs")
+        if not 1 <= led_count <= MAX_LEDS:
+            raise MalformedMessage(f"INFO reports {led_count} LEDs; the protocol has room for 1 to {MAX_LEDS} "
+                                   "(a bit each in STATUS' lit_mask)")
         return cls(major, minor, (fw_major, fw_minor, fw_patch), led_count, capabilities, boot_id, serial.decode("ascii"))
 
     @property
@@ -277,7 +282,10 @@ class Status:
     @classmethod
     def from_bytes(cls, data: bytes) -> "Status":
         _at_least(data, cls._LAYOUT.size, "STATUS data")
-        return cls(*cls._LAYOUT.unpack_from(data))
+        status = cls(*cls._LAYOUT.unpack_from(data))
+        if status.temperature_centi_c != TEMPERATURE_ABSENT and status.temperature_centi_c < MIN_TEMPERATURE_CENTI_C:
+            raise MalformedMessage(f"STATUS temperature {status.temperature_centi_c / 100} °C is below absolute zero")
+        return status
 
     @property
     def temperature_c(self) -> float | None:

@@ -71,12 +71,20 @@ def test_replies_ignore_fields_appended_by_a_later_minor() -> None:
         (EXAMPLE_INFO.to_bytes()[:-2], "cut short"),
         (EXAMPLE_INFO.to_bytes()[:12] + b"\x40" + b"A" * 64, "exceeds 32"),
         (EXAMPLE_INFO.to_bytes()[:12] + b"\x02\x00\xff", "printable"),
-        (EXAMPLE_INFO.to_bytes()[:5] + b"\x00" + EXAMPLE_INFO.to_bytes()[6:], "zero LEDs"),
+        (EXAMPLE_INFO.to_bytes()[:5] + b"\x00" + EXAMPLE_INFO.to_bytes()[6:], "reports 0 LEDs"),
+        # STATUS' lit_mask has 32 bits: a 255-LED controller was taken, its LEDs 33 on untold.
+        (EXAMPLE_INFO.to_bytes()[:5] + b"\x21" + EXAMPLE_INFO.to_bytes()[6:], "reports 33 LEDs; .* 1 to 32"),
     ],
 )
 def test_malformed_info_says_what_is_wrong(data: bytes, message: str) -> None:
     with pytest.raises(MalformedMessage, match=message):
         Info.from_bytes(data)
+
+
+def test_a_status_below_absolute_zero_is_malformed() -> None:
+    with pytest.raises(MalformedMessage, match="-327.67 °C is below absolute zero"):
+        Status.from_bytes(Status(0, -32767, 0, 5).to_bytes())
+    assert Status.from_bytes(Status(0, -27315, 0, 5).to_bytes()).temperature_c == -273.15
 
 
 @pytest.mark.parametrize(

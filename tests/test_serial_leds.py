@@ -7,7 +7,7 @@ import time
 import pytest
 from led_helpers import FAST_LINK, WATCHDOG_S, wait_until
 
-from firmware_protocol import Ack, Command, ErrorCode, Frame, Info, encode_frame, encode_message
+from firmware_protocol import Ack, Command, ErrorCode, Frame, Info, Status, encode_frame, encode_message
 
 from appliance.errors import ControllerProtocolError, ControllerRefused, ControllerTimeout, ControllerUnavailable
 from appliance.hardware.emulator import FirmwareIdentity, PtyFirmwareEmulator
@@ -101,6 +101,38 @@ def test_fewer_leds_than_the_rig_needs_is_refused(emulator) -> None:
     controller = _controller(emulator, expected_led_count=7)
     with pytest.raises(ControllerUnavailable, match="drives 5 LEDs; the rig configuration expects 7"):
         controller.open()
+
+
+def test_a_controller_that_comes_back_with_fewer_leds_is_not_taken(emulator) -> None:
+    # Checked at the first handshake only, a reboot (or another controller on the port after
+    # an unplug) that came back with fewer LEDs was taken as up: the status showed an idle
+    # rig, and each capture failed on "LED 4 does not exist" as an internal error.
+    controller = _controller(emulator, expected_led_count=5)
+    with controller:
+        emulator.firmware.identity.led_count = 3
+        emulator.reboot()
+        wait_until(lambda: controller.link_problem() is not None)
+        assert "drives 3 LEDs; the rig configuration expects 5" in controller.link_problem().detail
+        assert controller.status()["link"] in ("down", "reconnecting") and emulator.lit() == {}
+        emulator.firmware.identity.led_count = 5
+        wait_until(lambda: controller.status()["link"] == "up", timeout_s=5)
+        controller.set_led(5, 1.0)
+        assert emulator.lit() == {5: 0xFFFF}
+
+
+def test_a_status_with_leds_beyond_the_controller_s_is_malformed(controller, emulator) -> None:
+    honest_handle = emulator.firmware.handle
+
+    def handle(frame: Frame, now_s: float) -> bytes:
+        if frame.command == Command.GET_STATUS:
+            status = Status(0, 2500, 0xFFFF_FFFF, 5)  # LEDs 1-32 lit on a controller of 5
+            return encode_frame(Frame(frame.seq, Command.ACK, bytes([Command.GET_STATUS]) + status.to_bytes()))
+        return honest_handle(frame, now_s)
+
+    emulator.firmware.handle = handle
+    with pytest.raises(ControllerProtocolError, match="LEDs beyond this controller's 5 reported lit"):
+        controller.read_status()
+    assert _counters(controller)["malformed_replies"] == 1
 
 
 def test_malformed_info_is_a_clear_error_not_a_crash(emulator) -> None:

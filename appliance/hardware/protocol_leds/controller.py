@@ -12,7 +12,7 @@ from typing import Any
 from firmware_protocol import LEVEL_FULL, AllOff, Capability, GetStatus, SetLed, Status
 from firmware_protocol.messages import Request
 
-from appliance.errors import ControllerUnavailable, HardwareError
+from appliance.errors import ControllerProtocolError, ControllerUnavailable, HardwareError
 from appliance.hardware.interfaces import LedController
 from appliance.hardware.protocol_leds.link import ControllerLink, LinkSettings, LinkState
 from appliance.hardware.protocol_leds.transport import Transport
@@ -38,7 +38,7 @@ class ProtocolLedController(LedController):
     def __init__(self, transport: Transport, settings: LinkSettings = LinkSettings(), *, name: str = "protocol",
                  expected_led_count: int | None = None) -> None:
         self.name = name
-        self.link = ControllerLink(transport, settings)
+        self.link = ControllerLink(transport, settings, expected_led_count=expected_led_count)
         self.expected_led_count = expected_led_count
         self.last_status: Status | None = None
         # Each LED's level as the controller last acknowledged it (what status reports as
@@ -56,13 +56,7 @@ class ProtocolLedController(LedController):
         return self.expected_led_count or 0
 
     def open(self) -> None:
-        info = self.link.open()
-        if self.expected_led_count is not None and info.led_count < self.expected_led_count:
-            self.link.close()
-            raise ControllerUnavailable(
-                f"the LED controller on {self.link.transport.description} drives {info.led_count} LEDs; "
-                f"the rig configuration expects {self.expected_led_count}"
-            )
+        self.link.open()  # refuses a controller with fewer LEDs than expected
         self._best_effort_off()
 
     def close(self) -> None:
@@ -92,6 +86,10 @@ class ProtocolLedController(LedController):
         """Ask the controller for its fault flags and temperature."""
         ack, _ = self._call(GetStatus())
         status = self.link.parse_data(Status, ack, "GET_STATUS")
+        if status.lit_mask >> self.led_count:
+            self.link.counters.malformed_replies += 1
+            raise ControllerProtocolError(f"malformed ACK data of GET_STATUS: LEDs beyond this controller's "
+                                          f"{self.led_count} reported lit (lit_mask {status.lit_mask:#010x})")
         self.last_status = status
         return _describe_status(status)
 

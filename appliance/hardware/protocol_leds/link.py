@@ -84,9 +84,13 @@ class LinkCounters:
 class ControllerLink:
     """Request/acknowledge exchanges with one controller over a ``Transport``."""
 
-    def __init__(self, transport: Transport, settings: LinkSettings = LinkSettings()) -> None:
+    def __init__(self, transport: Transport, settings: LinkSettings = LinkSettings(), *,
+                 expected_led_count: int | None = None) -> None:
         self.transport = transport
         self.settings = settings
+        # Every handshake refuses a controller with fewer LEDs (the first, and each after a
+        # reconnection or a reboot: another controller may be on the port by then).
+        self.expected_led_count = expected_led_count
         self.state = LinkState.CLOSED
         self.info: Info | None = None
         self.last_error: str | None = None
@@ -195,6 +199,11 @@ class ControllerLink:
                 f"{info.firmware}) speaks protocol {info.protocol_major}.{info.protocol_minor}, this appliance "
                 f"speaks {PROTOCOL_MAJOR}.{PROTOCOL_MINOR}: update the firmware or the appliance so the major "
                 "versions match"
+            )
+        if self.expected_led_count is not None and info.led_count < self.expected_led_count:
+            raise ControllerUnavailable(
+                f"the LED controller on {self.transport.description} drives {info.led_count} LEDs; "
+                f"the rig configuration expects {self.expected_led_count}"
             )
         self.info = info
 
