@@ -236,3 +236,24 @@ def test_an_impossible_calibration_is_refused_and_nothing_is_installed(small_con
         assert names in refused.json()["detail"]
         assert client.get("/v1/calibration").status_code == 404
         assert client.get("/v1/status").json()["calibration"]["healthy"] is True
+
+
+def test_a_calibration_damaged_in_place_shows_unhealthy_once_a_capture_finds_it(small_config):
+    # A gain map truncated in the store changes no version of the calibration: the status
+    # said healthy while every capture failed with calibration_unusable, until a restart.
+    document = {"format": "fingerprint-calibration", "version": 1, "created_utc": "2026-12-12T10:00:00Z",
+                "leds": [{"led": 1, "gain": "gain_led1.npy"}]}
+    gain = npy_base64(np.full(SHAPE, 1.1, np.float32))
+    with serving(build_service(small_config)) as base, httpx.Client(base_url=base, timeout=30) as client:
+        assert client.put("/v1/calibration", json={"document": document, "gain_maps": {"gain_led1": gain}}).status_code == 200
+        stored = small_config.store.path / "calibration" / "gain_led1.npy"
+        whole = stored.read_bytes()
+        stored.write_bytes(whole[:200])
+        job = wait_for_job(client, client.post("/v1/captures", json={}).headers["location"])
+        assert job["state"] == "failed" and job["error"]["type"] == "calibration_unusable", job
+        state = client.get("/v1/status").json()["calibration"]
+        assert state["healthy"] is False and state["problem"] == job["error"]["detail"], state
+        stored.write_bytes(whole)  # mended where it lies
+        job = wait_for_job(client, client.post("/v1/captures", json={}).headers["location"])
+        assert job["state"] == "succeeded", job
+        assert client.get("/v1/status").json()["calibration"]["healthy"] is True

@@ -707,6 +707,8 @@ class CaptureService:
 
             record = self.store.save(job.id, write)
             job.state, job.finished = "succeeded", record["finished"]
+            if not self.calibration_state["healthy"]:  # mended in place since a capture found it unusable
+                self._refresh_calibration_state(force=True)
             self.store.drop_pending(job.id)
         except Cancelled:
             job.state, job.finished = "cancelled", utc_now()
@@ -717,6 +719,11 @@ class CaptureService:
                 # at once (WS-BD's initialize after a sensorFailure) is told of the fault,
                 # not of a link caught closing.
                 self._hardware_failed(exc)
+            if isinstance(exc, CalibrationUnusable):
+                # Found only now (a gain map damaged in place changes no version): the
+                # status says so from here on, until a capture or another calibration
+                # shows it usable again.
+                self.calibration_state = {**self.calibration_state, "healthy": False, "problem": exc.detail}
             job.state, job.finished = "failed", utc_now()
             job.error = error_record(exc)
             self.failures_total.inc(exc.problem_type)
