@@ -45,3 +45,19 @@ def test_the_calibration_schema_describes_what_an_install_checks(service):
                      {**no_leds, "leds": [], "pixel_pitch_mm": -1}):
         refused = service.put("/v1/calibration", json={"document": document})
         assert refused.status_code == 422 and refused.json()["type"].endswith("/invalid_request"), refused.text
+
+
+def test_the_store_s_and_the_download_slots_statuses_are_documented(service):
+    # A capture whose job record cannot be kept (the store's folder gone) is a 503
+    # storage_unavailable, one that does not fit a 507; every file download may be a 503
+    # downloads_busy with Retry-After. None of them was in the schema.
+    paths = service.get("/openapi.json").json()["paths"]
+    assert {"503", "507"} <= set(paths["/v1/captures"]["post"]["responses"])
+    downloads = ["/v1/captures/{capture_id}/capture.zip", "/v1/captures/{capture_id}/depth",
+                 "/v1/captures/{capture_id}/{artifact}", "/v1/captures/{capture_id}/fingerprint",
+                 "/v1/captures/{capture_id}/template", "/v1/enrolments/{enrolment_id}/transaction.an2"]
+    for path in downloads:
+        busy = paths[path]["get"]["responses"]["503"]
+        assert "downloads_busy" in busy["description"] and "Retry-After" in busy["headers"], path
+    for path, method in (("/v1/captures/{capture_id}", "delete"), ("/v1/calibration", "put")):
+        assert "storage_unavailable" in paths[path][method]["responses"]["503"]["description"], path

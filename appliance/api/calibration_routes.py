@@ -12,7 +12,7 @@ from appliance.api.schemas import Calibration, CalibrationBody, problems
 from appliance.errors import InvalidCalibration
 from appliance.storage.calibration import parse_gain_map
 
-router = APIRouter(tags=["calibration"], responses=problems(401, 403, 422, 500))
+router = APIRouter(tags=["calibration"], responses=problems(401, 403, 422, 500, 503))
 
 
 @router.get("/v1/calibration", response_model=Calibration, dependencies=[requires("reader")],

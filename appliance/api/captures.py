@@ -12,7 +12,7 @@ from appliance.interchange.fingers import finger_position
 from appliance.service.jobs import CaptureRequest
 from appliance.storage.store import CAPTURE_ID
 
-router = APIRouter(tags=["captures"], responses=problems(401, 422, 500))
+router = APIRouter(tags=["captures"], responses=problems(401, 422, 500, 503))
 CaptureId = Annotated[str, Path(description="Capture id, e.g. 20260101T120000Z-0123abcd; anything else is 404.")]
 
 
@@ -26,7 +26,7 @@ def job_body(record: dict, request: Request) -> dict:
     response_model=CaptureJob,
     dependencies=[requires("operator")],
     responses={202: {"headers": {"Location": {"description": "URL of the job", "schema": {"type": "string"}}}},
-               **problems(400, 403, 409, 413),
+               **problems(400, 403, 409, 413, 507),
                429: {**problems(429)[429], "headers": {"Retry-After": {
                    "description": "Seconds until a place in the queue is likely", "schema": {"type": "integer"}}}}},
     summary="Queue a capture",

@@ -18,7 +18,7 @@ from starlette.convertors import Convertor, register_url_convertor
 
 from appliance.api.auth import requires
 from appliance.api.captures import CaptureId
-from appliance.api.schemas import problems
+from appliance.api.schemas import DOWNLOADS_BUSY, problems
 from appliance.errors import NotFound, RigBusy
 from appliance.service.capture_service import CaptureService
 from appliance.storage import formats
@@ -61,7 +61,8 @@ class ArtifactConvertor(Convertor):
 register_url_convertor("artifact", ArtifactConvertor())
 
 router = APIRouter(
-    tags=["downloads"], dependencies=[requires("reader")], responses=problems(401, 403, 404, 409, 422, 500)
+    tags=["downloads"], dependencies=[requires("reader")],
+    responses={**problems(401, 403, 404, 409, 422, 500), **DOWNLOADS_BUSY},
 )
 
 

@@ -9,12 +9,12 @@ from fastapi import APIRouter, Body, Path, Request, Response
 from appliance.api.auth import requires
 from appliance.api.captures import job_body
 from appliance.api.interchange_routes import attachment
-from appliance.api.schemas import AttemptBody, CaptureJob, Enrolment, EnrolmentBody, problems
+from appliance.api.schemas import DOWNLOADS_BUSY, AttemptBody, CaptureJob, Enrolment, EnrolmentBody, problems
 from appliance.interchange.fingers import finger_position
 from appliance.service.enrolments import EnrolmentService
 from appliance.storage.interchange_files import INTERCHANGE_FORMATS
 
-router = APIRouter(tags=["enrolments"], responses=problems(401, 403, 422, 500))
+router = APIRouter(tags=["enrolments"], responses=problems(401, 403, 422, 500, 503))
 EnrolmentId = Annotated[str, Path(description="Enrolment id, e.g. 20260101T120000Z-0123abcd; anything else is 404.")]
 
 
@@ -74,7 +74,7 @@ def post_attempt(enrolment_id: EnrolmentId, request: Request, response: Response
             dependencies=[requires("reader")],
             responses={200: {"description": "The transaction",
                              "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}},
-                       **problems(404, 409)},
+                       **problems(404, 409), **DOWNLOADS_BUSY},
             summary="One ANSI/NIST-ITL transaction with the best print of every finger; 409 until complete")
 def get_enrolment_transaction(enrolment_id: EnrolmentId, request: Request) -> Response:
     body = enrolments(request).transaction(enrolment_id)

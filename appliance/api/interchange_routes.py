@@ -10,7 +10,7 @@ from starlette.concurrency import run_in_threadpool
 from appliance.api.auth import requires
 from appliance.api.captures import CaptureId
 from appliance.api.downloads import NOT_MODIFIED, binary_response, conditional, stored_capture
-from appliance.api.schemas import Verification, problems
+from appliance.api.schemas import DOWNLOADS_BUSY, Verification, problems
 from appliance.interchange import nbis_engine
 from appliance.interchange.matching import minutiae_of, verify
 from appliance.storage.interchange_files import (
@@ -25,7 +25,8 @@ from appliance.storage.results import artifact_bytes
 from appliance.storage.store import capture_time
 
 router = APIRouter(
-    tags=["interchange"], dependencies=[requires("reader")], responses=problems(401, 403, 404, 409, 422, 500)
+    tags=["interchange"], dependencies=[requires("reader")],
+    responses={**problems(401, 403, 404, 409, 422, 500), **DOWNLOADS_BUSY},
 )
 
 

@@ -342,11 +342,20 @@ PROBLEMS = {
     422: "Malformed request",
     429: "The capture queue is full",
     500: "Internal error",
-    503: "The service is stopping",
-    507: "Storage full",
+    503: "The service is stopping, or its store cannot be read or written (storage_unavailable)",
+    507: "Storage full (under store.min_free_bytes free, or no space left)",
 }
 
 
 def problems(*codes: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` entries for the given error codes."""
     return {code: problem_response(PROBLEMS[code]) for code in codes}
+
+
+# A file download's 503 (``api.download_slots``): also when every slot stayed taken.
+DOWNLOADS_BUSY = {503: {
+    **problem_response("Every download slot stayed taken for api.download_wait_s (downloads_busy), the service "
+                       "is stopping, or its store cannot be read (storage_unavailable)"),
+    "headers": {"Retry-After": {"description": "Seconds until a slot is likely free (downloads_busy)",
+                                "schema": {"type": "integer"}}},
+}}

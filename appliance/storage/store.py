@@ -175,7 +175,9 @@ class CaptureStore:
             raise StorageUnavailable(f"the store {self.root} is not there: {exc.strerror or exc}") from None
         if free < self.retention.min_free_bytes:
             raise StorageFull(
-                f"only {free // 1024**2} MiB free under the store; {capture_id} was not stored"
+                f"only {free // 1024**2} MiB free under the store, under the "
+                f"{self.retention.min_free_bytes // 1024**2} MiB kept free (store.min_free_bytes); "
+                f"{capture_id} was not stored"
             )
 
     def save(self, capture_id: str, write: Callable[[Path], dict[str, Any]]) -> dict[str, Any]:
