@@ -25,7 +25,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 from firmware_protocol.constants import HEARTBEAT_PERIOD_MS, HOST_ACK_TIMEOUT_MS, HOST_RETRIES, WATCHDOG_TIMEOUT_MS
 
 from appliance.errors import ConfigError
-from appliance.validation import NO_CONTROL_CHARACTERS, PITCH_RANGE_MM, read_limited
+from appliance.validation import NO_CONTROL_CHARACTERS, PITCH_RANGE_MM, error_location, read_limited
 
 SYSTEM_CONFIG = Path("/etc/appliance/config.yaml")
 
@@ -799,9 +799,12 @@ def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]
 def describe_problem(error: dict[str, Any]) -> str:
     """One of a ``ValidationError``'s errors as a line naming the key, its value and what
     is wrong with it."""
-    key = ".".join(str(part) for part in error["loc"]) or "(top level)"
+    key = ".".join(str(part) for part in error_location(error["loc"])) or "(top level)"
     if error["type"] == "extra_forbidden":
         return f"{key}: unknown key"
+    if error["type"] == "union_tag_not_found":  # a section without its backend (or other tag)
+        tag = str(error.get("ctx", {}).get("discriminator", "")).strip("'")
+        return f"{key}.{tag}: missing; the {key} section names its {tag} when it sets anything else"
     value = error.get("input")
     return f"{key} = {_shown(value)}: {error['msg']}"
 
@@ -849,6 +852,8 @@ def _set_by_environment(location: tuple, set_by: dict[tuple[str, ...], str]) -> 
     names = [str(part) for part in location]
     for variable_path, variable in sorted(set_by.items(), key=lambda item: -len(item[0])):
         remaining = iter(names)
-        if names[:1] == list(variable_path[:1]) and all(part in remaining for part in variable_path):
+        # ... or a section the variable made (its backend missing: ``camera`` for APPLIANCE_CAMERA__WIDTH).
+        if names[:1] == list(variable_path[:1]) and (all(part in remaining for part in variable_path)
+                                                     or list(variable_path[: len(names)]) == names):
             return f" (set by {variable})"
     return ""

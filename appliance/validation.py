@@ -41,6 +41,16 @@ def read_limited(path: str | os.PathLike[str], *, limit: int) -> bytes:
     return data
 
 
+# How pydantic names a union's member in an error's location ("function-before[...,
+# constrained-int]", "literal['a','b']", "str"): none is a key of ours.
+_UNION_MEMBER = re.compile(r"[a-z-]+\[.*\]|int|str|float|bool|none|constrained-[a-z]+", re.DOTALL)
+
+
+def error_location(location: tuple | list) -> tuple:
+    """A validation error's location without the union members pydantic names in it."""
+    return tuple(part for part in location if not (isinstance(part, str) and _UNION_MEMBER.fullmatch(part)))
+
+
 def has_control_characters(text: str) -> bool:
     return re.fullmatch(NO_CONTROL_CHARACTERS, text) is None
 

@@ -63,6 +63,9 @@ CASES = {
                              "found the key 'width' twice"),
     "exposure-1e12": (lambda t: yaml_text(t, {"camera": {"exposure_us": 1e12}}), "exposure_us"),
     "non-ascii-key-hash": (lambda t: yaml_text(t, {}), "64 lowercase hex digits"),
+    # Was "Unable to extract tag using discriminator 'backend'".
+    "camera-without-backend": (lambda t: yaml_text(t, {}).replace("camera:\n  backend: simulated\n", "camera:\n", 1),
+                               "camera.backend: missing; the camera section names its backend"),
 }
 
 
@@ -93,3 +96,11 @@ def test_an_unknown_environment_key_exits_2(tmp_path, serve, name):
     path.write_text(yaml_text(tmp_path, {}))
     done = serve(path, {name: "9000"})
     assert done.returncode == 2 and name in done.stderr, done.stderr
+
+
+def test_a_section_an_environment_variable_made_without_its_backend_names_both(tmp_path, serve):
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(private_state(tmp_path)))  # no camera section
+    done = serve(path, {"APPLIANCE_CAMERA__WIDTH": "400"})
+    assert done.returncode == 2, done.stderr
+    assert "camera.backend: missing" in done.stderr and "(set by APPLIANCE_CAMERA__WIDTH)" in done.stderr, done.stderr

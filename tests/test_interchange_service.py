@@ -79,6 +79,9 @@ def test_bad_finger_or_subject_is_422_naming_the_field_and_stores_nothing(daemon
     problem = response.json()
     assert response.headers["content-type"] == "application/problem+json"
     assert field in problem["detail"]
+    # pydantic's names for a union's members ("function-before[_json_number(), ...]") are no field of ours.
+    assert "function-before" not in response.text and "literal[" not in response.text, problem
+    assert all(error["loc"][:2] == ["body", field] and len(error["loc"]) == 2 for error in problem["errors"]), problem
     assert str(body[field]) not in response.text or field == "finger"
     assert sorted(p.name for p in daemon.store.iterdir()) == before
 

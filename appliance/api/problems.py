@@ -14,6 +14,7 @@ from starlette.types import Receive, Scope, Send
 
 from appliance.api.routes import allowed_methods
 from appliance.errors import ApplianceError, PayloadTooLarge
+from appliance.validation import error_location
 
 log = logging.getLogger(__name__)
 
@@ -99,12 +100,14 @@ async def _body_drained(scope: Scope, receive: Receive) -> bool:
 
 
 def _describe_validation(errors: list[dict[str, Any]], total: int) -> str:
-    parts = []
+    """One clause a location: a value that fits none of a union's members gets each
+    member's complaint, joined by "or"."""
+    complaints: dict[str, list[str]] = {}
     for error in errors:
         where = ".".join(str(p) for p in error.get("loc", ()) if p != "body") or "body"
-        parts.append(f"{where}: {error.get('msg', 'invalid')}")
+        complaints.setdefault(where, []).append(error.get("msg", "invalid"))
     more = f" (and {total - len(errors)} more errors)" if total > len(errors) else ""
-    return "; ".join(parts) + more
+    return "; ".join(f"{where}: {', or '.join(said)}" for where, said in complaints.items()) + more
 
 
 def install_problem_handlers(app: FastAPI) -> None:
@@ -116,7 +119,8 @@ def install_problem_handlers(app: FastAPI) -> None:
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
         found = exc.errors()
         # The first few: a body of a million unknown keys must not get a million-line answer.
-        errors = [{k: v for k, v in e.items() if k in ("loc", "msg", "type")} for e in found[:MAX_LISTED_ERRORS]]
+        errors = [{"loc": list(error_location(e.get("loc", ()))), "msg": e.get("msg"), "type": e.get("type")}
+                  for e in found[:MAX_LISTED_ERRORS]]
         detail = _describe_validation(errors, len(found))
         media_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
         if any(tuple(e.get("loc", ())) == ("body",) for e in found) and media_type and not media_type.endswith("json"):
