@@ -2,6 +2,7 @@
 
 import base64
 import concurrent.futures
+import gzip
 import io
 import zipfile
 
@@ -226,9 +227,12 @@ def test_a_json_body_sent_as_text_says_which_media_type_it_needs(service):
     (b'{"label": ', "JSON decode error"),
     (b'{"exposure_us": NaN}', "finite number"),
     (b'{"exposure_us": 1e999}', "finite number"),
-], ids=["deep", "not-utf8", "cut-off", "nan", "overflow"])
+    (b'{"exposure_us": ' + b"9" * 5000 + b"}", "an integer of more than 4300 digits"),
+    (gzip.compress(b'{"label": "x"}'), "Content-Encoding 'gzip' is not read"),
+], ids=["deep", "not-utf8", "cut-off", "nan", "overflow", "huge-integer", "gzip"])
 def test_a_body_that_is_not_json_or_not_a_number_is_422_saying_so(service, body, says):
-    response = service.post("/v1/captures", content=body, headers={"content-type": "application/json"})
+    headers = {"content-type": "application/json", **({"content-encoding": "gzip"} if body[:2] == b"\x1f\x8b" else {})}
+    response = service.post("/v1/captures", content=body, headers=headers)
     assert response.status_code == 422 and response.json()["type"].endswith("/invalid_request"), response.text
     assert says in response.json()["detail"]
 

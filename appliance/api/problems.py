@@ -131,9 +131,14 @@ def install_problem_handlers(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         if exc.status_code == 400 and exc.detail == FASTAPI_UNPARSABLE_BODY:
-            # A body nested past the JSON parser's depth or not UTF-8: as any other bad JSON.
-            return problem(422, "invalid_request", "Invalid request",
-                           "the body is not JSON that can be read: not UTF-8, or nested too deeply", errors=[])
+            # A body nested past the JSON parser's depth, not UTF-8 (compressed, say), or with an
+            # integer past Python's 4300 digits: as any other bad JSON.
+            encoding = request.headers.get("content-encoding", "identity").strip().lower()
+            why = (f"its Content-Encoding {encoding!r} is not read (send it uncompressed)"
+                   if encoding not in ("", "identity") else
+                   "not UTF-8, nested too deeply, or holding an integer of more than 4300 digits")
+            return problem(422, "invalid_request", "Invalid request", f"the body is not JSON that can be read: {why}",
+                           errors=[])
         kind = HTTP_PROBLEM_TYPES.get(exc.status_code, "http_error")
         headers = dict(exc.headers or {})
         if exc.status_code == 405:
