@@ -151,3 +151,22 @@ def test_an_led_listed_twice_is_refused(tmp_path):
     leds = [{"image": f"led{k}.png", "direction": d, "led": 1 if k == 3 else k} for k, d in enumerate(DIRECTIONS, 1)]
     with pytest.raises(BadInput, match="LED 1 appears twice"):
         read_capture_folder(make_folder(tmp_path / "c", leds=leds))
+
+
+def test_one_image_for_two_leds_is_refused(tmp_path):
+    # Read as two LEDs' frames, one image gave a capture verdict 'accept'.
+    leds = [{"image": "led1.png" if k == 2 else f"led{k}.png", "direction": d} for k, d in enumerate(DIRECTIONS, 1)]
+    with pytest.raises(BadInput, match="LED 2: its image led1.png is also LED 1's; each LED needs its own frame"):
+        read_capture_folder(make_folder(tmp_path / "c", leds=leds))
+    with pytest.raises(BadInput, match="ambient image led3.png is also LED 3's"):
+        read_capture_folder(make_folder(tmp_path / "d", ambient="led3.png"))
+
+
+def test_a_colour_frame_among_grey_ones_is_read_as_grey_at_their_depth(tmp_path):
+    # A 16-bit colour frame was averaged to float32 and refused: "led1.png is uint16,
+    # led3.png is float32".
+    folder = make_folder(tmp_path / "c", bit_depth=16)
+    colour = np.dstack([np.full((40, 50), value, np.uint16) for value in (70, 80, 91)])
+    cv2.imwrite(str(folder / "led3.png"), colour)
+    data = read_capture_folder(folder)
+    assert data.frames.dtype == np.uint16 and int(data.frames[2, 0, 0]) == 80

@@ -72,7 +72,8 @@ class CaptureData:
 
 
 def read_image(path: Path, *, what: str) -> np.ndarray:
-    """A single-channel image at its stored bit depth; colour is averaged to grey. One
+    """A single-channel image at its stored bit depth; colour is averaged to grey (rounded
+    to the image's own integer type, so that a colour frame stacks with grey ones). One
     with a side over ``MAX_IMAGE_SIDE_PX`` is refused from its header, before decoding."""
     if not path.is_file():
         raise BadInput(f"{what}: {path.name} is {'not a regular file' if path.exists() else 'missing'}")
@@ -83,7 +84,8 @@ def read_image(path: Path, *, what: str) -> np.ndarray:
     if image.ndim == 3:
         if image.shape[2] == 4:
             image = image[..., :3]
-        image = image.mean(axis=2).astype(np.float32)
+        grey = image.mean(axis=2)
+        image = np.rint(grey).astype(image.dtype) if image.dtype.kind in "ui" else grey.astype(np.float32)
     if image.dtype not in (np.uint8, np.uint16, np.float32):
         raise BadInput(f"{what}: {path.name} has unsupported pixel type {image.dtype}")
     return image
@@ -244,11 +246,18 @@ def read_capture_folder(folder: Path, *, max_leds: int = DEFAULT_MAX_LEDS) -> Ca
             raise BadInput(f"{what}: LED {led_number} appears twice in capture.json")
         numbers.append(led_number)
         name = _safe_name(folder, led["image"], what=what)
+        if name in names:  # one frame read twice is no second LED's light
+            raise BadInput(f"{what}: its image {name} is also LED {names.index(name) + 1}'s; each LED needs its "
+                           "own frame")
         names.append(name)
         images.append((folder / name, what))
 
     extra_names = {key: _safe_name(folder, meta[key], what=key) for key in ("ambient", "ambient_after")
                    if meta.get(key)}
+    for key, name in extra_names.items():
+        if name in names:
+            raise BadInput(f"{key} image {name} is also LED {names.index(name) + 1}'s: the ambient frame is one "
+                           "taken with every LED off")
     decoded = read_images(images + [(folder / name, key) for key, name in extra_names.items()])
     frames = _stack(decoded[: len(names)], names)
     extra_images: dict[str, np.ndarray | None] = {}
