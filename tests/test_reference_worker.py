@@ -37,3 +37,13 @@ def test_the_frame_header_gives_the_size_without_decoding():
     header = b"\xff\xa0" + b"\xff\xa8\x00\x06abcd" + b"\xff\xa2\x00\x11\x00\xff" + (420).to_bytes(2, "big") + (386).to_bytes(2, "big")
     assert wsq_size(header + bytes(9)) == (386, 420)
     assert wsq_size(b"\xff\xa0\xff\xa8\x00\x01") is None and wsq_size(b"\xff\xa0") is None
+
+
+def test_what_the_decoder_prints_stays_out_of_the_reason(tmp_path, monkeypatch):
+    # NBIS's WSQ decoder prints its own complaint on stderr before the reader's reason:
+    # both were the client's detail ("ERROR: getc_table_wsq : Invalid table defined ...").
+    said = "ERROR: getc_table_wsq : Invalid table defined -> {65409}\\nreason: reference is not a readable WSQ file"
+    monkeypatch.setattr(sys, "executable", _child(tmp_path, f'printf "{said}" >&2; exit 2'))
+    with pytest.raises(BadInput) as refused:
+        reference_template(b"\xff\xa0...", what="reference")
+    assert refused.value.detail == "reference is not a readable WSQ file"

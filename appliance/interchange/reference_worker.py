@@ -37,6 +37,9 @@ REFERENCE_TIMEOUT_S = 20.0
 # A 4096 x 4096 print (nbis_engine's largest) needs some 700 MB in MINDTCT.
 REFERENCE_MEMORY_BYTES = 1536 * 1024**2
 EXIT_BAD_INPUT = 2
+# The reason's line on stderr starts so: the C decoders print their own complaints there
+# ("ERROR: getc_table_wsq : Invalid table defined"), which are no message for a client.
+REASON_PREFIX = "reason: "
 
 
 def reference_template(data: bytes, *, what: str) -> bytes:
@@ -52,7 +55,8 @@ def reference_template(data: bytes, *, what: str) -> bytes:
     if done.returncode == 0:
         return done.stdout
     if done.returncode == EXIT_BAD_INPUT:
-        raise BadInput(done.stderr.decode("utf-8", "replace").strip(), field=what)
+        said = done.stderr.decode("utf-8", "replace")
+        raise BadInput(said.rpartition("\n" + REASON_PREFIX)[2].strip(), field=what)
     if done.returncode < 0:
         reason = signal.Signals(-done.returncode).name
     else:  # an exception the reader did not expect (MemoryError at the limit, say): in the log
@@ -137,7 +141,7 @@ def main() -> int:
     try:
         template = _template(data, what=what)
     except BadInput as exc:
-        sys.stderr.write(exc.detail)
+        sys.stderr.write(f"\n{REASON_PREFIX}{exc.detail}")
         return EXIT_BAD_INPUT
     sys.stdout.buffer.write(template)
     return 0
