@@ -103,3 +103,15 @@ def test_settle_time_with_frame_clock(small_config):
     captured = run_capture(leds, camera, led_numbers=[1, 2, 3], led_positions_mm=ring(config), settings=settings)
     for record in captured.records:
         assert record.exposure_start_s >= record.ack_s + 0.003
+
+
+def test_frames_saturated_even_unlit_are_said_to_be_overexposed():
+    # A 1 s exposure: every frame at full scale, the LEDs' too; "brightest tenth at 1023,
+    # ambient at 1023" read as if the LED had not lit.
+    from appliance.capture.sequencer import check_lit
+
+    full = np.full((8, 8), 1023.0)
+    with pytest.raises(FrameNotLit, match="at full scale .1023 of 1023.*exposure is too long or the room too bright"):
+        check_lit(full, full, led=3, bit_depth=10, min_gain=1.5)
+    with pytest.raises(FrameNotLit, match="brightest tenth at 100, ambient at 100$"):
+        check_lit(full / 10.23, full / 10.23, led=3, bit_depth=10, min_gain=1.5)
