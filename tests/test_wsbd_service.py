@@ -397,6 +397,9 @@ def test_keys_namespace_prefix_and_a_camera_without_exposure_control(tmp_path):
     with wsbd_server(tmp_path, extra) as (client, camera, facade, http):
         anonymous = client.register()
         assert anonymous.status == "failure" and "X-API-Key" in anonymous.message
+        # The key before the body: a keyless body over the limit was told its size.
+        oversized = client.call("POST", "/register", content=b" " * 200_000, headers={"Content-Type": "application/xml"})
+        assert oversized.status == "failure" and "X-API-Key" in oversized.message, oversized.message
         http.headers["X-API-Key"] = reader
         assert client.info().status == "success"
         assert "reader key" in client.register().message

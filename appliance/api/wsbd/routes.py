@@ -16,7 +16,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 from starlette.types import Receive, Scope, Send
 
-from appliance.api.routes import include_router
+from appliance.api.routes import include_router, matching_route
 from appliance.api.wsbd.documents import Result, render
 from appliance.api.wsbd.facade import WsbdFacade
 from appliance.api.wsbd.status import Status
@@ -42,8 +42,15 @@ async def answer_refusal(exc: ApplianceError, scope: Scope, receive: Receive, se
     """A request the middleware refused (a body too large, no free download slot), as a
     result document: WS-BD answers everything so. Its word for "ask again later" is
     ``preparingDownload``; anything else is a ``failure`` saying why."""
-    status = Status.PREPARING_DOWNLOAD if isinstance(exc, DownloadsBusy) else Status.FAILURE
-    await refuse(exc, scope, receive, send, answer=_answer(Request(scope), Result(status, message=exc.detail)))
+    request = Request(scope)
+    # The key before the body: a request without a valid key is told so, not about its body.
+    route = matching_route(scope)
+    role = None if route is None else ROLES.get(route.name)
+    result = None if role is None else key_refusal(request, role)
+    if result is None:
+        result = Result(Status.PREPARING_DOWNLOAD if isinstance(exc, DownloadsBusy) else Status.FAILURE,
+                        message=exc.detail)
+    await refuse(exc, scope, receive, send, answer=_answer(request, result))
 
 
 def key_refusal(request: Request, role: Role) -> Result | None:
