@@ -62,6 +62,16 @@ def test_on_says_when_the_led_could_not_be_confirmed_off_and_fails(run, emulator
     assert emulator.lit() == {}  # the link's blind ALL_OFF when it went down reached it
 
 
+def test_on_sets_the_led_again_after_the_controller_rebooted(run, emulator) -> None:
+    # A reboot switches every LED off; the command went on saying the LED was on.
+    seen: list[dict] = []
+    threading.Timer(0.3, emulator.reboot).start()
+    threading.Timer(1.2, lambda: seen.append(emulator.lit())).start()
+    code, out, _ = run("leds", "--port", emulator.port, "on", "3", "--for-s", "1.5")
+    assert code == 0 and "restarted or reconnected, which switched LED 3 off: set on again" in out, out
+    assert seen == [{3: 0xFFFF}] and emulator.lit() == {}
+
+
 @pytest.mark.parametrize("hold", ["-1", "nan", "0"])
 def test_a_hold_that_is_no_duration_is_refused_before_any_led_is_on(run, emulator, hold) -> None:
     code, _, err = run("leds", "--port", emulator.port, "on", "1", "--for-s", hold)

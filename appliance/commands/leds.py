@@ -92,11 +92,7 @@ def _hold_on(controller: LedController, led: int, level: float, hold_s: float | 
     print(f"LED {led} on at level {level:g}, acknowledged in {(acknowledged_s - sent_s) * 1000:.2f} ms; "
           f"keeping it on {until}", flush=True)
     try:
-        if hold_s is not None:
-            time.sleep(hold_s)
-        else:
-            while True:
-                time.sleep(3600)
+        _keep_lit(controller, led, level, hold_s)
     except KeyboardInterrupt:
         pass
     try:
@@ -107,6 +103,24 @@ def _hold_on(controller: LedController, led: int, level: float, hold_s: float | 
             "one that speaks the appliance's protocol switches every LED off by its watchdog a second after "
             "the last frame it hears") from None
     print(f"LED {led} off")
+
+
+# How often a held LED checks that its controller has not restarted (which switches it off).
+HOLD_CHECK_S = 0.1
+
+
+def _keep_lit(controller: LedController, led: int, level: float, hold_s: float | None) -> None:
+    """Wait ``hold_s`` (None: for ever), setting the LED again whenever the controller
+    restarted or reconnected (``generation``): a reboot switches every LED off, and the
+    command said it was still on."""
+    generation = controller.generation()
+    deadline_s = None if hold_s is None else time.monotonic() + hold_s
+    while deadline_s is None or time.monotonic() < deadline_s:
+        time.sleep(HOLD_CHECK_S if deadline_s is None else max(min(HOLD_CHECK_S, deadline_s - time.monotonic()), 0.0))
+        if controller.generation() != generation:
+            generation = controller.generation()
+            controller.set_led(led, level)
+            print(f"the controller restarted or reconnected, which switched LED {led} off: set on again", flush=True)
 
 
 def _list() -> int:
