@@ -186,3 +186,27 @@ def test_a_shifted_read_is_opencvs_bicubic_read_everywhere():
                              cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
         np.testing.assert_allclose(values, expected, rtol=0, atol=0.05)
         assert read.shape == (33, 43)
+
+
+def test_the_near_light_depth_is_told_from_the_registered_frames():
+    # Bench finger 3 (bench.print_match) at 0.3 MP under the as-built near LEDs, trembling
+    # by the default 0.01 mm: its near-light depth, told from the frames as taken, came out
+    # 1.53 mm too high (0.42 mm still), which flattened its slopes and shortened its
+    # print's tip by 7 %. Told again from the registered frames: 0.44 mm.
+    from bench.calibrated_rig import pipeline_inputs, simulator_settings
+    from bench.print_match import finger_of, pose_of
+
+    config = AppConfig(camera={"backend": "simulated", "width": 640, "height": 480, "bit_depth": 10},
+                       rig={"pixel_pitch_mm": 0.04},
+                       simulator={**finger_of(3), "seed": 3, **pose_of(3), **simulator_settings("as-built")})
+    assert config.rig.light_model == "near" and config.simulator.tremor_mm == 0.01
+    world = SimulatedWorld.from_config(config)
+    ambient, frames = world.render_sequence()
+    inputs = pipeline_inputs(config, "as-built", frames, ambient)
+    result = reconstruct(inputs.frames, inputs.lights, bit_depth=10, ambient=inputs.ambient, gains=inputs.gains,
+                         pixel_pitch_mm=inputs.pixel_pitch_mm, settings=ReconstructionSettings())
+    assert result.figures["registration"]["applied"]
+    truth = world.ground_truth()
+    common = result.mask & truth["mask"]
+    height_error_mm = float(np.median(result.depth[common] - truth["depth"][common]))
+    assert abs(height_error_mm) < 0.7, height_error_mm

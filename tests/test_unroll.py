@@ -97,15 +97,23 @@ def test_the_summary_period_is_the_fourfold_padded_blocks():
     assert summary["usable_blocks"] == blocks.usable.sum() > 40
     assert abs(summary["ridge_period_mm"] / np.median(blocks.period_mm[blocks.usable]) - 1) < 2e-4
 
-def _posed_finger(roll_deg: float, pitch_deg: float):
-    """The default finger (15 mm wide, 6 mm high: a section flatter than round) posed on a small grid."""
-    scene = SceneConfig(tip_offset_mm=2.0, roll_deg=roll_deg, pitch_deg=pitch_deg)
+def _posed_finger(roll_deg: float, pitch_deg: float, **shape):
+    """The default finger (15 mm wide, 6 mm high: a section flatter than round, unless
+    ``shape`` says otherwise) posed on a small grid."""
+    scene = SceneConfig(tip_offset_mm=2.0, roll_deg=roll_deg, pitch_deg=pitch_deg, **shape)
     return scene, make_finger(POSED_SHAPE, POSED_PITCH, scene)
 
 
-@pytest.mark.parametrize("roll_deg, pitch_deg", [(0.0, 0.0), (8.0, 4.0), (-6.0, -3.0)])
-def test_the_pose_is_found_from_the_surface_alone(roll_deg, pitch_deg):
-    _, surface = _posed_finger(roll_deg, pitch_deg)
+# Bench finger 4 (bench.print_match): 14.41 x 6.84 mm, a section only 5 % longer than high,
+# rolled -5.27 degrees. Taken as level (a floor of 8 % elongation), its print's tip was
+# sheared by the roll times its sections' radius: 5 % off in period on the true surface.
+NEARLY_ROUND = {"finger_width_mm": 14.41, "finger_height_mm": 6.84}
+
+
+@pytest.mark.parametrize("roll_deg, pitch_deg, shape", [(0.0, 0.0, {}), (8.0, 4.0, {}), (-6.0, -3.0, {}),
+                                                        (-5.27, 2.0, NEARLY_ROUND)])
+def test_the_pose_is_found_from_the_surface_alone(roll_deg, pitch_deg, shape):
+    _, surface = _posed_finger(roll_deg, pitch_deg, **shape)
     depth = np.where(surface.mask, surface.height_mm, np.nan)
     factor = max(1, int(round(SKIN_BAND_MM / POSED_PITCH)))
     pitch = finger_pitch(depth, surface.mask, pixel_pitch_mm=POSED_PITCH)

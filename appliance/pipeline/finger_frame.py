@@ -35,8 +35,11 @@ SHAFT_BELOW_TIP_HALF_WIDTHS = 1.2
 # Below this much shaft the pose is not estimated (taken as level).
 MIN_SHAFT_MM = 1.0
 # Sections rounder than this (long over short axis of their fitted conic) have no
-# direction to tell a roll by: the roll is taken as none.
-MIN_SECTION_ELONGATION = 1.08
+# direction to tell a roll by: the roll is taken as none. A section 5-7 % longer than high
+# still tells it (bench.print_match's fingers 4 and 6, rolled 5 and 8 degrees: within 0.4
+# degrees on the true surface, 2-5 on the reconstruction), and taken as level, its print's
+# tip was sheared by the roll times its sections' radius (a floor of 8 %: 5-8 % off in period).
+MIN_SECTION_ELONGATION = 1.02
 # How many shaft sections the roll is told from, and about how many points of each.
 ROLL_SECTIONS = 24
 ROLL_SECTION_POINTS = 96

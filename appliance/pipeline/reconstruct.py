@@ -116,22 +116,26 @@ def check_frames(frames: np.ndarray, ambient: np.ndarray | None, saturation_leve
 
 
 def frame_signals(frames: np.ndarray, gains: np.ndarray | None, ambient: np.ndarray,
-                  saturation_level: float) -> tuple[np.ndarray, np.ndarray]:
+                  saturation_level: float, shifts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The frames' signal, ambient removed, flat-fielded and clipped at zero, float32, and
     the values at or above ``saturation_level`` (judged on the raw values), bool: frame by
     frame on the pipeline's threads. ``frames`` and ``gains`` are ``(K, ...)`` stacks of
-    whole frames ``(K, H, W)`` or of their masked pixels ``(K, N)``, ``ambient`` of one."""
+    whole frames ``(K, H, W)`` or of their masked pixels ``(K, N)``, ``ambient`` of one.
+    With ``shifts`` (K, 2) pixels, each whole frame is first read where its shift moved
+    every pixel (``shifted_frame``): the frames show the finger at their mean pose."""
     lit = np.empty(frames.shape, dtype=np.float32)
     saturated = np.empty(frames.shape, dtype=bool)
-    if frames.dtype.kind in "ui":
+    if frames.dtype.kind in "ui" and shifts is None:
         # The same test on integers (a Python int: numpy compares one past the dtype's range
         # right), without converting every value to float to compare it: six times faster.
         saturation_level = int(np.ceil(saturation_level))
+    whole = np.s_[0 : frames.shape[1], 0 : frames.shape[2]] if shifts is not None else None
 
     def one_frame(k: int) -> None:
-        np.greater_equal(frames[k], saturation_level, out=saturated[k])
+        raw = frames[k : k + 1] if shifts is None else shifted_frame(frames[k], whole, shifts[k], saturation_level)[None]
+        np.greater_equal(raw[0], saturation_level, out=saturated[k])
         frame = np.s_[k : k + 1]
-        flat_field(frames[frame], None if gains is None else gains[frame], ambient=ambient, out=lit[frame])
+        flat_field(raw, None if gains is None else gains[frame], ambient=ambient, out=lit[frame])
         np.maximum(lit[k], 0.0, out=lit[k])
 
     parallel.map_pieces(one_frame, range(len(frames)))
@@ -232,27 +236,37 @@ def _samples(lit: np.ndarray, saturated: np.ndarray, ambient_at: np.ndarray, whe
     return Samples(lit, saturated, dark_floor, *places)
 
 
-def shifted_columns(frames: np.ndarray, mask: np.ndarray, shifts: np.ndarray, saturation_level: float) -> np.ndarray:
-    """``(K, N)`` float32: each raw frame ``(K, H, W)`` read (bicubic) at the mask's N
-    pixels, in ``on_mask_columns``' order, moved by the frame's shift ``(K, 2)`` (column,
-    row pixels), so that every frame shows the finger where the frames' mean pose has it.
+# The pixels a bicubic read at (i, j) takes, from (i, j) on (``register.shifted_read``).
+_BICUBIC_REACH = np.ones((4, 4), np.uint8)
+
+
+def shifted_frame(frame: np.ndarray, window: tuple[slice, slice], shift: np.ndarray,
+                  saturation_level: float) -> np.ndarray:
+    """``(h, w)`` float32: the raw ``frame`` (H, W) read (bicubic) at every pixel of
+    ``window`` moved by ``shift`` (column, row pixels), so that it shows the finger where
+    the frames' mean pose has it (``register.shifted_read``).
 
     A value read next to a clipped pixel (within the bicubic's 4 x 4 pixels) is given as
     clipped: interpolated, it would be a mixture of the clip and the light and pass for
     neither.
     """
+    values, read = register.shifted_read(frame, window, shift)
+    clipped = read >= saturation_level
+    if clipped.any():
+        near_clip = cv2.dilate(clipped.view(np.uint8), _BICUBIC_REACH, anchor=(0, 0))[: values.shape[0], : values.shape[1]]
+        np.maximum(values, np.float32(saturation_level), out=values, where=near_clip.view(bool))
+    return values
+
+
+def shifted_columns(frames: np.ndarray, mask: np.ndarray, shifts: np.ndarray, saturation_level: float) -> np.ndarray:
+    """``(K, N)`` float32: each raw frame ``(K, H, W)`` read at the mask's N pixels, in
+    ``on_mask_columns``' order, moved by the frame's shift ``(K, 2)`` (``shifted_frame``)."""
     box = bounding_box(mask)
     inside = mask[box]
     columns = np.empty((len(frames), np.count_nonzero(inside)), dtype=np.float32)
-    reach = np.ones((4, 4), np.uint8)
 
     def one_frame(k: int) -> None:
-        values, read = register.shifted_read(frames[k], box, shifts[k])
-        clipped = read >= saturation_level
-        if clipped.any():
-            near_clip = cv2.dilate(clipped.view(np.uint8), reach, anchor=(0, 0))[: values.shape[0], : values.shape[1]]
-            np.maximum(values, np.float32(saturation_level), out=values, where=near_clip.view(bool))
-        columns[k] = values[inside]
+        columns[k] = shifted_frame(frames[k], box, shifts[k], saturation_level)[inside]
 
     parallel.map_pieces(one_frame, range(len(frames)))
     return columns
@@ -481,13 +495,21 @@ def integration_part(mask: np.ndarray) -> np.ndarray:
         return mask
 
 
+# A start from an earlier estimate (``coarse_depth``'s ``start``): its offset is searched
+# this far either way first (the frames' tremor moved it by up to 1.6 mm), in this many rounds.
+RESTART_SPAN_MM = 2.5
+RESTART_ROUNDS = 2
+
+
 def coarse_depth(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, mask: np.ndarray,
                  x: np.ndarray, y: np.ndarray, pitch: float, lights: LightSet,
-                 settings: ReconstructionSettings, factor: int) -> np.ndarray:
+                 settings: ReconstructionSettings, factor: int, start: np.ndarray | None = None) -> np.ndarray:
     """Smooth finger height (mm) under near lights, by alternation on a coarse grid.
 
     Returns the coarse depth upsampled to the full grid ``(H, W)`` float32, filled past the
-    mask so that it can be sampled anywhere on it.
+    mask so that it can be sampled anywhere on it. ``start`` (H, W) mm, an earlier such
+    depth, is where the alternation begins instead of the nominal height: it then takes
+    ``RESTART_ROUNDS`` rounds, its first search ``RESTART_SPAN_MM`` wide.
     """
     coarse_mask = block_mean(mask.astype(np.float32), factor) > 0.999
     samples = make_samples(
@@ -496,10 +518,15 @@ def coarse_depth(lit: np.ndarray, saturated: np.ndarray, ambient: np.ndarray, ma
         noise_scale=factor,
     )
     rejection = settings.rejection()
-    heights = np.full(samples.x.shape, settings.nominal_height_mm)
-    span_mm = 8.0  # the first search spans any plausible finger rest; later ones refine
+    if start is None:
+        heights = np.full(samples.x.shape, settings.nominal_height_mm)
+        span_mm = 8.0  # the first search spans any plausible finger rest; later ones refine
+        rounds = settings.near_light_iterations
+    else:
+        heights = block_mean(start, factor)[coarse_mask].astype(float)
+        span_mm, rounds = RESTART_SPAN_MM, min(RESTART_ROUNDS, settings.near_light_iterations)
     depth = None
-    for _ in range(settings.near_light_iterations):
+    for _ in range(rounds):
         solution = solve_at_heights(samples, lights, heights, rejection)
         # Each round's normals differ little from the last's: its depth is a good start.
         depth = integrate_normals(normal_map(solution, coarse_mask), coarse_mask, pixel_pitch=pitch * factor,
@@ -627,6 +654,18 @@ def _reconstruct(
         elif segmented:  # a mask given is the caller's to keep
             mask = register.mean_pose_mask(mask, shifts)
         timings["registration"] = time.perf_counter() - clock
+    if smooth_depth is not None and shifts is not None:
+        # The near-light depth told again from the frames at their mean pose: told from the
+        # frames as taken, each where the finger trembled to, its height came out too high
+        # (bench.print_match's finger 3 at 0.3 MP: 1.57 mm at the default tremor of 0.01 mm,
+        # 0.37 mm still), which tilted the near lights and flattened every slope (-2.4° at
+        # 40-50°) and shortened the print's tip by up to 7 %.
+        clock = time.perf_counter()
+        lit, saturated = frame_signals(frames, gains, ambient_frame, saturation_level, shifts)
+        smooth_depth = coarse_depth(lit, saturated, ambient_frame, mask, x, y, pitch, lights, settings, factor,
+                                    start=smooth_depth)
+        del lit, saturated
+        timings["near_light"] += time.perf_counter() - clock
     if smooth_depth is not None:
         heights = smooth_depth[mask]
     clock = time.perf_counter()
