@@ -115,6 +115,7 @@ def test_a_controller_that_comes_back_with_fewer_leds_is_not_taken(emulator) -> 
         assert "drives 3 LEDs; the rig configuration expects 5" in controller.link_problem().detail
         assert controller.status()["link"] in ("down", "reconnecting") and emulator.lit() == {}
         emulator.firmware.identity.led_count = 5
+        emulator.reboot()  # a controller with enough LEDs on the port: booted as one
         wait_until(lambda: controller.status()["link"] == "up", timeout_s=5)
         controller.set_led(5, 1.0)
         assert emulator.lit() == {5: 0xFFFF}
