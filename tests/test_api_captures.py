@@ -237,6 +237,15 @@ def test_a_body_that_is_not_json_or_not_a_number_is_422_saying_so(service, body,
     assert says in response.json()["detail"]
 
 
+@pytest.mark.parametrize("written", ["1.0", "01", "%201", "+1", "\u0661"])
+def test_a_frame_number_is_written_in_plain_digits(service, finished_capture, written):
+    # Lax pydantic served frame 1 for "1.0", "01" and " 1".
+    base = f"/v1/captures/{finished_capture['id']}/frames/"
+    assert service.get(base + "1").status_code == 200
+    refused = service.get(base + written)
+    assert refused.status_code == 422 and "n: Value error, must be a frame number" in refused.json()["detail"], refused.text
+
+
 def test_unknown_query_parameter_is_refused(service, finished_capture):
     response = service.get(f"/v1/captures/{finished_capture['id']}/depth", params={"fromat": "png"})
     assert response.status_code == 422

@@ -61,3 +61,9 @@ def test_the_store_s_and_the_download_slots_statuses_are_documented(service):
         assert "downloads_busy" in busy["description"] and "Retry-After" in busy["headers"], path
     for path, method in (("/v1/captures/{capture_id}", "delete"), ("/v1/calibration", "put")):
         assert "storage_unavailable" in paths[path][method]["responses"]["503"]["description"], path
+
+
+def test_a_frame_number_is_documented_as_an_integer_from_0_to_64(service):
+    frame = service.get("/openapi.json").json()["paths"]["/v1/captures/{capture_id}/frames/{n}"]["get"]
+    schema = next(p for p in frame["parameters"] if p["name"] == "n")["schema"]
+    assert schema["type"] == "integer" and schema["minimum"] == 0 and schema["maximum"] == 64, schema

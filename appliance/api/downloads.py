@@ -14,6 +14,7 @@ from typing import IO, Annotated, Literal
 
 from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.responses import StreamingResponse
+from pydantic import BeforeValidator
 from starlette.convertors import Convertor, register_url_convertor
 
 from appliance.api.auth import requires
@@ -59,6 +60,14 @@ class ArtifactConvertor(Convertor):
 
 
 register_url_convertor("artifact", ArtifactConvertor())
+
+def _frame_number(text: str) -> str:
+    """A frame's number as written: decimal digits, no sign, point or padding (lax pydantic
+    read "1.0", "01" and " 1" as frame 1)."""
+    if not (text.isascii() and text.isdigit()) or (len(text) > 1 and text[0] == "0"):
+        raise ValueError("must be a frame number written in decimal digits, e.g. 1")
+    return text
+
 
 router = APIRouter(
     tags=["downloads"], dependencies=[requires("reader")],
@@ -149,7 +158,8 @@ def _chunks(spool: IO[bytes]) -> Iterator[bytes]:
 def get_frame(
     capture_id: CaptureId,
     request: Request,
-    n: Annotated[int, Path(ge=0, le=64, description="LED number (from 1); 0 is the ambient frame.")],
+    n: Annotated[int, Path(ge=0, le=64, description="LED number (from 1); 0 is the ambient frame."),
+                 BeforeValidator(_frame_number)],
     format: Annotated[Literal["png", "npy", "tiff"], Query(description="File format")] = "png",
 ) -> Response:
     service = stored_capture(request, capture_id)
