@@ -243,7 +243,10 @@ def test_a_frame_number_is_written_in_plain_digits(service, finished_capture, wr
     base = f"/v1/captures/{finished_capture['id']}/frames/"
     assert service.get(base + "1").status_code == 200
     refused = service.get(base + written)
-    assert refused.status_code == 422 and "n: Value error, must be a frame number" in refused.json()["detail"], refused.text
+    assert refused.status_code == 422 and "n: Value error, must be an integer written in decimal digits" in (
+        refused.json()["detail"]), refused.text
+    listed = service.get("/v1/captures", params={"limit": "1.0"})
+    assert listed.status_code == 422 and "limit: Value error, must be an integer" in listed.json()["detail"], listed.text
 
 
 def test_unknown_query_parameter_is_refused(service, finished_capture):

@@ -5,9 +5,10 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Body, Path, Query, Request, Response
+from pydantic import BeforeValidator
 
 from appliance.api.auth import requires
-from appliance.api.schemas import CaptureBody, CaptureJob, CapturePage, problems
+from appliance.api.schemas import CaptureBody, CaptureJob, CapturePage, decimal_digits, problems
 from appliance.interchange.fingers import finger_position
 from appliance.service.jobs import CaptureRequest
 from appliance.storage.store import CAPTURE_ID
@@ -49,7 +50,7 @@ def post_capture(
             responses=problems(403), summary="List captures, newest first")
 def list_captures(
     request: Request,
-    limit: Annotated[int, Query(ge=1, le=100, description="Captures per page.")] = 20,
+    limit: Annotated[int, Query(ge=1, le=100, description="Captures per page."), BeforeValidator(decimal_digits)] = 20,
     before: Annotated[
         str | None, Query(pattern=f"^{CAPTURE_ID.pattern}$", description="Cursor: list captures older than this id.")
     ] = None,

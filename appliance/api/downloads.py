@@ -19,7 +19,7 @@ from starlette.convertors import Convertor, register_url_convertor
 
 from appliance.api.auth import requires
 from appliance.api.captures import CaptureId
-from appliance.api.schemas import DOWNLOADS_BUSY, problems
+from appliance.api.schemas import DOWNLOADS_BUSY, decimal_digits, problems
 from appliance.errors import NotFound, RigBusy
 from appliance.service.capture_service import CaptureService
 from appliance.storage import formats
@@ -60,14 +60,6 @@ class ArtifactConvertor(Convertor):
 
 
 register_url_convertor("artifact", ArtifactConvertor())
-
-def _frame_number(text: str) -> str:
-    """A frame's number as written: decimal digits, no sign, point or padding (lax pydantic
-    read "1.0", "01" and " 1" as frame 1)."""
-    if not (text.isascii() and text.isdigit()) or (len(text) > 1 and text[0] == "0"):
-        raise ValueError("must be a frame number written in decimal digits, e.g. 1")
-    return text
-
 
 router = APIRouter(
     tags=["downloads"], dependencies=[requires("reader")],
@@ -159,7 +151,7 @@ def get_frame(
     capture_id: CaptureId,
     request: Request,
     n: Annotated[int, Path(ge=0, le=64, description="LED number (from 1); 0 is the ambient frame."),
-                 BeforeValidator(_frame_number)],
+                 BeforeValidator(decimal_digits)],
     format: Annotated[Literal["png", "npy", "tiff"], Query(description="File format")] = "png",
 ) -> Response:
     service = stored_capture(request, capture_id)

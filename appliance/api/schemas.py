@@ -21,6 +21,15 @@ def _json_number(value: Any) -> Any:
     return value
 
 
+def decimal_digits(text: str) -> str:
+    """An integer in a URL (a path segment, a query value) as written: ASCII decimal digits,
+    no sign, point or padding (lax pydantic reads "1.0", "01" and " 1" as 1). Put
+    constraints before it in ``Annotated``, as for ``_json_number``."""
+    if not (text.isascii() and text.isdigit()) or (len(text) > 1 and text[0] == "0"):
+        raise ValueError("must be an integer written in decimal digits, e.g. 1")
+    return text
+
+
 # Which LEDs a rig can use is checked against its ring (400 bad_input, one rule for every
 # wrong choice); the body's schema documents those limits (``document_rig`` puts in the
 # ring's count) and validates only the types (422).
