@@ -23,7 +23,6 @@ import time
 from collections.abc import Awaitable, Callable
 
 import anyio
-from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from appliance.api.problems import loggable, refuse
@@ -53,8 +52,7 @@ def takes_a_slot(scope: Scope) -> bool:
     route = matching_route(scope)
     if route is None or route.name not in DOWNLOAD_ROUTES:
         return False
-    role = wsbd_routes.ROLES.get(route.name)
-    return role is None or wsbd_routes.key_refusal(Request(scope), role) is None
+    return wsbd_routes.route_key_refusal(scope, route) is None
 
 
 class DownloadSlots:

@@ -91,9 +91,9 @@ def check_lit(frame: np.ndarray, ambient: np.ndarray, *, led: int, bit_depth: in
     """
     lit_level = float(np.percentile(frame, 90))
     ambient_level = float(np.percentile(ambient, 90))
-    floor = 0.02 * (2**bit_depth - 1)
+    full_scale = 2**bit_depth - 1
+    floor = 0.02 * full_scale
     if lit_level < max(min_gain * ambient_level, ambient_level + floor):
-        full_scale = 2**bit_depth - 1
         why = (f"the frame with every LED off is at full scale ({ambient_level:.0f} of {full_scale}) in its brightest "
                "tenth: the exposure is too long or the room too bright for any LED to show"
                if ambient_level >= full_scale - floor else f"ambient at {ambient_level:.0f}")

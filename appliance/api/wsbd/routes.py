@@ -14,6 +14,7 @@ from collections.abc import Callable
 from fastapi import APIRouter, FastAPI, Request, Response
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
+from fastapi.routing import APIRoute
 from starlette.types import Receive, Scope, Send
 
 from appliance.api.routes import include_router, matching_route
@@ -42,15 +43,10 @@ async def answer_refusal(exc: ApplianceError, scope: Scope, receive: Receive, se
     """A request the middleware refused (a body too large, no free download slot), as a
     result document: WS-BD answers everything so. Its word for "ask again later" is
     ``preparingDownload``; anything else is a ``failure`` saying why."""
-    request = Request(scope)
     # The key before the body: a request without a valid key is told so, not about its body.
-    route = matching_route(scope)
-    role = None if route is None else ROLES.get(route.name)
-    result = None if role is None else key_refusal(request, role)
-    if result is None:
-        result = Result(Status.PREPARING_DOWNLOAD if isinstance(exc, DownloadsBusy) else Status.FAILURE,
-                        message=exc.detail)
-    await refuse(exc, scope, receive, send, answer=_answer(request, result))
+    result = route_key_refusal(scope) or Result(
+        Status.PREPARING_DOWNLOAD if isinstance(exc, DownloadsBusy) else Status.FAILURE, message=exc.detail)
+    await refuse(exc, scope, receive, send, answer=_answer(Request(scope), result))
 
 
 def key_refusal(request: Request, role: Role) -> Result | None:
@@ -60,6 +56,14 @@ def key_refusal(request: Request, role: Role) -> Result | None:
     except ApplianceError as exc:
         return Result(Status.FAILURE, message=exc.detail)
     return None
+
+
+def route_key_refusal(scope: Scope, route: APIRoute | None = None) -> Result | None:
+    """``key_refusal`` for the WS-BD route (``route``, default the one ``scope`` matches)
+    and its role; None for a key that may act, or for any other route."""
+    route = matching_route(scope) if route is None else route
+    role = None if route is None else ROLES.get(route.name)
+    return None if role is None else key_refusal(Request(scope), role)
 
 
 def _run(request: Request, role: Role, operation: Callable[[WsbdFacade], Result]) -> Response:

@@ -10,7 +10,7 @@ import logging
 from typing import Any
 
 from firmware_protocol import LEVEL_FULL, AllOff, Capability, GetStatus, SetLed, Status
-from firmware_protocol.messages import Request
+from firmware_protocol.messages import MAX_LEDS, Request
 
 from appliance.errors import ControllerProtocolError, ControllerUnavailable, HardwareError
 from appliance.hardware.interfaces import LedController
@@ -39,7 +39,6 @@ class ProtocolLedController(LedController):
                  expected_led_count: int | None = None) -> None:
         self.name = name
         self.link = ControllerLink(transport, settings, expected_led_count=expected_led_count)
-        self.expected_led_count = expected_led_count
         self.last_status: Status | None = None
         # Each LED's level as the controller last acknowledged it (what status reports as
         # "lit", as the simulated controller does); None once a command's fate is unknown,
@@ -48,6 +47,10 @@ class ProtocolLedController(LedController):
         # leaves them to the firmware. Read once into a local: other threads set it.
         self._levels: list[float] | None = None
         self._levels_generation: int | None = None
+
+    @property
+    def expected_led_count(self) -> int | None:
+        return self.link.expected_led_count  # the link checks it at every handshake
 
     @property
     def led_count(self) -> int:
@@ -152,6 +155,6 @@ def _describe_status(status: Status) -> dict[str, Any]:
     return {
         "faults": status.faults(),
         "temperature_c": status.temperature_c,
-        "lit": [index + 1 for index in range(32) if status.lit_mask >> index & 1],
+        "lit": [index + 1 for index in range(MAX_LEDS) if status.lit_mask >> index & 1],
         "uptime_ms": status.uptime_ms,
     }
