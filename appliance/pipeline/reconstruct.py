@@ -410,14 +410,24 @@ def normal_map(solution: PixelSolution, mask: np.ndarray) -> np.ndarray:
     if not solution.solved.any():
         normals[mask] = (0.0, 0.0, 1.0)
         return normals
-    p, q = gradients_from_normals(normals)
-    hole = unsolved.astype(np.uint8)
-    p = cv2.inpaint(np.where(mask, p, 0).astype(np.float32), hole, 3, cv2.INPAINT_TELEA)
-    q = cv2.inpaint(np.where(mask, q, 0).astype(np.float32), hole, 3, cv2.INPAINT_TELEA)
+    # Only the pixels within the inpainting's reach of a hole take part: the holes' box,
+    # grown by it (two unsolved pixels had cost 60 ms of whole-frame work at 1.3 MP).
+    rows, cols = bounding_box(unsolved)
+    reach = INPAINT_RADIUS_PX + 1
+    box = (slice(max(rows.start - reach, 0), rows.stop + reach), slice(max(cols.start - reach, 0), cols.stop + reach))
+    inside, holes, window = mask[box], unsolved[box], normals[box]
+    p, q = gradients_from_normals(window)
+    hole = holes.astype(np.uint8)
+    p = cv2.inpaint(np.where(inside, p, 0).astype(np.float32), hole, INPAINT_RADIUS_PX, cv2.INPAINT_TELEA)
+    q = cv2.inpaint(np.where(inside, q, 0).astype(np.float32), hole, INPAINT_RADIUS_PX, cv2.INPAINT_TELEA)
     filled = np.stack([-p, -q, np.ones_like(p)], axis=-1)
     filled /= np.linalg.norm(filled, axis=-1, keepdims=True)
-    normals[unsolved] = filled[unsolved]
+    window[holes] = filled[holes]
     return normals
+
+
+# Telea's inpainting of unsolved pixels' gradients reads the known pixels this near.
+INPAINT_RADIUS_PX = 3
 
 
 # The residual fit needs pixels whose solve used at least this many values (two spare).
