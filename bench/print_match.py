@@ -42,10 +42,8 @@ import time
 
 import cv2
 import numpy as np
-import pydantic
-import yaml
 
-from appliance.config import AppConfig, describe_problem
+from appliance.config import AppConfig
 from appliance.hardware.simulated import SimulatedWorld
 from appliance.interchange import nbis_engine
 from appliance.pipeline.evaluate import block_spacing_errors, on_truth_grid, register_print, truth_coverage
@@ -53,10 +51,11 @@ from appliance.pipeline.quality import print_quality
 from appliance.pipeline.reconstruct import ReconstructionSettings, reconstruct
 from appliance.pipeline.ridges import PPI_500_MM, edge_fade
 from appliance.pipeline.unroll import rolled_print
-from appliance.reconstruction.inputs import reconstruction_settings
 from bench.calibrated_rig import add_argument as add_rig_argument
 from bench.calibrated_rig import pipeline_inputs, simulator_settings
 from bench.reconstruct import SIZES
+from bench.settings import add_arguments as add_setting_arguments
+from bench.settings import overrides, pipeline_settings
 
 
 def finger_of(finger_id: int) -> dict[str, float]:
@@ -125,15 +124,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--nfiq2-detail", action="store_true",
                         help="NFIQ 2 under imperceptible changes and its native measures, print against truth")
     parser.add_argument("--figure", metavar="PNG", help="write finger 1's print (largest size) beside its truth print")
-    parser.add_argument("--scene", action="append", default=[], metavar="KEY=VALUE",
-                        help="a simulator setting for every finger (repeatable), e.g. subsurface_blur_mm=0")
-    parser.add_argument("--pipeline", action="append", default=[], metavar="KEY=VALUE",
-                        help="a pipeline setting (repeatable), e.g. register_frames=false")
+    add_setting_arguments(parser)
     add_rig_argument(parser)
     args = parser.parse_args(argv)
     try:
         scene = scene_overrides(args.scene)
-        settings = reconstruction_settings(AppConfig(pipeline=overrides("--pipeline", args.pipeline, "pipeline")).pipeline)
+        settings = pipeline_settings(args.pipeline)
     except ValueError as error:
         print(error, file=sys.stderr)
         return 2
@@ -172,23 +168,6 @@ def scene_overrides(settings: list[str]) -> dict:
         if key in FINGER_KEYS:
             raise ValueError(f"--scene {key}: every finger has its own (choose fingers with --ids)")
     return overrides("--scene", settings, "simulator")
-
-
-def overrides(option: str, settings: list[str], section: str) -> dict:
-    """``KEY=VALUE`` settings of a configuration ``section`` (values read as YAML scalars),
-    checked against it; ``ValueError`` names what is wrong."""
-    values = {}
-    for setting in settings:
-        key, equals, value = setting.partition("=")
-        key = key.strip()
-        if not equals or not key:
-            raise ValueError(f"{option} {setting!r}: expected KEY=VALUE")
-        values[key] = yaml.safe_load(value)
-    try:
-        AppConfig(**{section: values})
-    except pydantic.ValidationError as error:
-        raise ValueError(f"{option}: " + "; ".join(map(describe_problem, error.errors()))) from None
-    return values
 
 
 def truth_prints(ids: list[int], scene: dict | None = None) -> tuple[dict, dict]:

@@ -25,12 +25,16 @@ one single-threaded solve (BLAS on one thread), as it always was.
 The rig is built with errors and calibrated before any finger is seen (``--rig as-built``,
 the default; ``bench/calibrated_rig.py``): the pipeline knows the LEDs only from the
 product's own calibration procedure, run on the simulated rig, as a real one would.
+``--scene KEY=VALUE`` changes a simulator setting of every scene, ``--pipeline KEY=VALUE``
+a pipeline setting (``config.yaml``'s ``pipeline`` section), e.g. ``register_frames=false``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
+import sys
 import time
 import tracemalloc
 
@@ -58,6 +62,8 @@ from appliance.pipeline.reconstruct import (
 )
 from appliance.pipeline.ridges import PPI_500_MM
 from bench.calibrated_rig import PipelineInputs, pipeline_inputs, simulator_settings
+from bench.settings import add_arguments as add_setting_arguments
+from bench.settings import overrides, pipeline_settings
 from bench.calibrated_rig import add_argument as add_rig_argument
 
 # Megapixels -> (width, height, pixel pitch mm) of common sensors: the same finger at every
@@ -83,13 +89,14 @@ SCENES = {
 }
 
 
-def render(scene: dict, size: str, rig: str) -> tuple[AppConfig, SimulatedWorld, PipelineInputs]:
-    """The scene's capture on ``rig`` (``calibrated_rig.RIGS``), as the pipeline takes it."""
+def render(scene: dict, size: str, rig: str, simulator: dict | None = None) -> tuple[AppConfig, SimulatedWorld, PipelineInputs]:
+    """The scene's capture on ``rig`` (``calibrated_rig.RIGS``), as the pipeline takes it;
+    ``simulator`` settings over the scene's."""
     width, height, pitch = SIZES[size]
     config = AppConfig(
         camera={"backend": "simulated", "width": width, "height": height, "bit_depth": 10},
         rig={**scene["rig"], "pixel_pitch_mm": pitch},
-        simulator={**scene["simulator"], **simulator_settings(rig)},
+        simulator={**scene["simulator"], **simulator_settings(rig), **(simulator or {})},
     )
     world = SimulatedWorld.from_config(config)
     ambient, frames = world.render_sequence()
@@ -115,11 +122,12 @@ def plain_baseline(result, inputs: PipelineInputs) -> tuple[np.ndarray, float, f
     return normals, elapsed, cpu
 
 
-def run(scene_name: str, size: str, repeats: int, threads: int = 0, rig: str = "as-built") -> dict:
-    config, world, inputs = render(SCENES[scene_name], size, rig)
+def run(scene_name: str, size: str, repeats: int, threads: int = 0, rig: str = "as-built",
+        simulator: dict | None = None, settings: ReconstructionSettings = ReconstructionSettings()) -> dict:
+    config, world, inputs = render(SCENES[scene_name], size, rig, simulator)
     truth = world.ground_truth()
     frames = inputs.frames
-    settings = ReconstructionSettings(threads=threads)
+    settings = dataclasses.replace(settings, threads=threads)
 
     def once():
         return reconstruct(frames, inputs.lights, bit_depth=10, ambient=inputs.ambient, gains=inputs.gains,
@@ -227,12 +235,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=0,
                         help="the pipeline's threads (pipeline.threads; default 0: one per core); the baseline uses one")
     add_rig_argument(parser)
+    add_setting_arguments(parser)
     args = parser.parse_args(argv)
+    try:
+        simulator = overrides("--scene", args.scene, "simulator")
+        settings = pipeline_settings(args.pipeline)
+    except ValueError as error:
+        print(error, file=sys.stderr)
+        return 2
     rows = []
     for size in args.sizes.split(","):
         for scene in args.scenes.split(","):
             repeats = min(args.repeats, 2) if size == "5" else args.repeats
-            rows.append(run(scene, size, repeats, args.threads, args.rig))
+            rows.append(run(scene, size, repeats, args.threads, args.rig, simulator, settings))
             print(f"done: {scene} at {size} MP", flush=True)
     print_tables(rows)
     return 0
