@@ -113,6 +113,7 @@ simulator:
   hk_parameter_set: A      # HK skin parameters (reflectance hk): A or B
   hk_sigma_q: 50.0         # HK single-scattering strength, albedo units per mm
   specular_strength: 0.35
+  specular_variation: 0.3    # the oil film's patches: the lobe's strength varies by this
   specular_shininess: 40.0
   cast_shadows: true
   subsurface_blur_mm: 0.02  # light spreading under the skin, along it (sigma)
@@ -159,6 +160,7 @@ pipeline:
   saturation_fraction: 0.98
   specular_rejection: true
   specular_cone_deg: 20.0    # below half the LEDs' angle from the view axis (22.5 for a 45 deg ring)
+  specular_lobe: true        # measure the skin's lobe inside the cone, take it out, solve again
   near_light_iterations: 3
   nominal_height_mm: 0.0     # finger rest height; the start of the residual fit
   depth_anchor: residual     # residual | nominal

@@ -222,6 +222,9 @@ class SceneConfig(Section):
         50.0, ge=0, description="HK single-scattering strength sigma_q, albedo units per mm (reflectance hk)."
     )
     specular_strength: float = Field(0.35, ge=0, description="Peak specular over diffuse for white skin.")
+    specular_variation: float = Field(
+        0.3, ge=0, le=1, description="Relative amplitude of the oil film's patches (about 2 mm across): the specular "
+        "lobe's strength varies by this over the skin.")
     specular_shininess: float = Field(40.0, gt=1, description="Blinn-Phong exponent of the skin's oily lobe.")
     cast_shadows: bool = True
     subsurface_blur_mm: float = Field(
@@ -484,6 +487,10 @@ class PipelineConfig(Section):
     threads: int = Field(
         0, ge=0, le=64,
         description="Threads the reconstruction runs its blocks of pixels and rows on; 0: one per core it may use.",
+    )
+    specular_lobe: bool = Field(
+        True, description="Measure the skin's specular lobe in the values inside the specular cone, take it out of "
+        "every value and solve again (with specular_rejection).",
     )
     register_frames: bool = Field(
         True, description="Find the finger's moves between the LED frames (a tremor) and read each frame where "

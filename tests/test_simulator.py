@@ -205,6 +205,24 @@ def test_specular_lobe_brightens_skin_beyond_lambertian():
     assert led.near
 
 
+def test_the_oil_film_lies_in_patches():
+    # The lobe's strength varies over the skin, so that no one lobe fits every pixel
+    # (pipeline/specular_lobe.py fits one per capture).
+    settings = {"camera_blur_px": 0.0, "subsurface_blur_mm": 0.0}
+    even = world({"simulator": {**settings, "specular_variation": 0.0}})
+    patchy = world({"simulator": settings})
+    matte = world({"simulator": {**settings, "specular_strength": 0.0}})
+    skin = patchy.surface.mask
+    oil = patchy.surface.oil_film[skin]
+    # The field is normalised over the frame; the finger holds a few of its patches (0.22).
+    assert 0.5 < np.std(oil) / SceneConfig().specular_variation < 1.2
+    assert np.all(even.surface.oil_film == 1.0)
+    lobe, even_lobe = (sim._led_transport(0) - matte._led_transport(0) for sim in (patchy, even))
+    shining = skin & (even_lobe > 1e-3)
+    assert shining.sum() > 1000
+    np.testing.assert_allclose(lobe[shining], (even_lobe * patchy.surface.oil_film)[shining], rtol=1e-4, atol=1e-6)
+
+
 def test_cast_shadows_exist_beyond_attached_shadows():
     sim = world()
     surface = sim.surface

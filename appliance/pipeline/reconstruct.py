@@ -22,7 +22,7 @@ from threadpoolctl import threadpool_limits
 
 from appliance.camera_frame import pixel_grid_mm
 from appliance.errors import BadInput, FingerNotDetected
-from appliance.pipeline import parallel, register
+from appliance.pipeline import parallel, register, specular_lobe
 from appliance.pipeline.flat_field import flat_field
 from appliance.pipeline.integrate import bounding_box, gradients_from_normals, integrate_normals
 from appliance.pipeline.lambertian import PixelSolution, RejectionSettings, predicted_values, solve_lambertian
@@ -48,6 +48,7 @@ class ReconstructionSettings:
     saturation_fraction: float = 0.98
     specular_rejection: bool = True
     specular_cone_deg: float = 20.0
+    specular_lobe: bool = True
     near_light_iterations: int = 3
     nominal_height_mm: float = 0.0
     depth_anchor: str = "residual"
@@ -359,28 +360,90 @@ def lights_at(samples: Samples, lights: LightSet, heights: np.ndarray | None) ->
 NEAR_LIGHT_PIXELS = 1 << 16
 
 
-def solve_at_heights(samples: Samples, lights: LightSet, heights: np.ndarray | None,
-                     rejection: RejectionSettings) -> PixelSolution:
-    """Robust Lambertian solve with the lights seen from surface points at ``heights`` (mm).
-
-    Near lights give every pixel its own directions and irradiance, ``4 K`` floats a
-    pixel: they are made and used ``NEAR_LIGHT_PIXELS`` pixels at a time, each part on
-    one of the pipeline's threads.
-    """
+def over_parts(samples: Samples, lights: LightSet, heights: np.ndarray | None, work) -> list:
+    """``work(part, directions, irradiance, pixels)`` for the samples' pixels with the
+    lights seen from surface points at ``heights`` (mm; ``lights_at``): once for all of
+    them under distant lights; under near ones, which give every pixel its own directions
+    and irradiance (``4 K`` floats a pixel), for ``NEAR_LIGHT_PIXELS`` pixels at a time,
+    each part on one of the pipeline's threads. The results in the parts' order."""
     if not lights.any_near:
         directions, irradiance = lights_at(samples, lights, None)
-        return solve_lambertian(samples.lit, samples.saturated, directions, dark_floor=samples.dark_floor,
-                                irradiance=irradiance, settings=rejection)
+        return [work(samples, directions, irradiance, slice(None))]
 
-    def solve_part(start: int) -> PixelSolution:
+    def one_part(start: int):
         pixels = slice(start, start + NEAR_LIGHT_PIXELS)
         part = samples.part(pixels)
         directions, irradiance = lights_at(part, lights, heights[pixels])
+        return work(part, directions, irradiance, pixels)
+
+    return parallel.map_pieces(one_part, range(0, len(heights), NEAR_LIGHT_PIXELS))
+
+
+def _joined(parts: list[PixelSolution]) -> PixelSolution:
+    return parts[0] if len(parts) == 1 else PixelSolution.concatenate(parts)
+
+
+def solve_at_heights(samples: Samples, lights: LightSet, heights: np.ndarray | None,
+                     rejection: RejectionSettings) -> PixelSolution:
+    """Robust Lambertian solve with the lights seen from surface points at ``heights`` (mm),
+    in parts (``over_parts``)."""
+    def solve(part: Samples, directions: np.ndarray, irradiance: np.ndarray, pixels: slice) -> PixelSolution:
         return solve_lambertian(part.lit, part.saturated, directions, dark_floor=part.dark_floor,
                                 irradiance=irradiance, settings=rejection)
 
-    return PixelSolution.concatenate(parallel.map_pieces(solve_part, range(0, len(heights), NEAR_LIGHT_PIXELS)))
+    return _joined(over_parts(samples, lights, heights, solve))
 
+
+# The lobe is measured on about this many pixels spread over the finger: every degree of
+# angle inside the cone still holds hundreds of values (the fit wants 200), and measuring
+# costs a few milliseconds at any size.
+LOBE_PIXELS_MEASURED = 32768
+
+
+def solve_without_lobe(samples: Samples, lights: LightSet, heights: np.ndarray | None,
+                       rejection: RejectionSettings) -> tuple[PixelSolution, specular_lobe.SpecularLobe | None]:
+    """``solve_at_heights``, with the skin's specular lobe taken out of the values and the
+    values solved again where one shows (``measured_lobe``); the lobe, or None."""
+    lobe = measured_lobe(samples, lights, heights, rejection)
+    if lobe is None:
+        return solve_at_heights(samples, lights, heights, rejection), None
+
+    # Part by part, so that near lights' directions are made once for both solves.
+    def solve_twice(part: Samples, directions: np.ndarray, irradiance: np.ndarray, pixels: slice) -> PixelSolution:
+        first = solve_lambertian(part.lit, part.saturated, directions, dark_floor=part.dark_floor,
+                                 irradiance=irradiance, settings=rejection)
+        values = specular_lobe.without_lobe(part.lit, first.normals, directions, irradiance, lobe)
+        return solve_lambertian(values, part.saturated, directions, dark_floor=part.dark_floor,
+                                irradiance=irradiance, settings=rejection)
+
+    return _joined(over_parts(samples, lights, heights, solve_twice)), lobe
+
+
+def measured_lobe(samples: Samples, lights: LightSet, heights: np.ndarray | None,
+                  rejection: RejectionSettings) -> specular_lobe.SpecularLobe | None:
+    """The skin's specular lobe (``specular_lobe``) in the values inside the specular cone
+    of the solved normals, on about ``LOBE_PIXELS_MEASURED`` pixels spread over the finger
+    (each pixel's solve is its own: these are the normals a solve of every pixel gives
+    them); None without specular rejection or where no lobe shows."""
+    if not rejection.specular_rejection:
+        return None
+    step = max(1, samples.lit.shape[1] // LOBE_PIXELS_MEASURED)
+    sparse = samples.every(step)
+
+    def measure(part: Samples, directions: np.ndarray, irradiance: np.ndarray, pixels: slice):
+        solution = solve_lambertian(part.lit, part.saturated, directions, dark_floor=part.dark_floor,
+                                    irradiance=irradiance, settings=rejection)
+        angles, excess = specular_lobe.excess_in_cone(part.lit, part.saturated, part.dark_floor, directions,
+                                                      irradiance, solution, cone_deg=rejection.specular_cone_deg)
+        return angles, excess, solution.albedo[solution.solved]
+
+    measured = over_parts(sparse, lights, None if heights is None else heights[::step], measure)
+    albedo = np.concatenate([part[2] for part in measured])
+    if not albedo.size:
+        return None
+    return specular_lobe.fit_lobe(np.concatenate([part[0] for part in measured]),
+                                  np.concatenate([part[1] for part in measured]),
+                                  cone_deg=rejection.specular_cone_deg, albedo=float(np.median(albedo)))
 
 
 def normal_map(solution: PixelSolution, mask: np.ndarray) -> np.ndarray:
@@ -684,7 +747,10 @@ def _reconstruct(
     # takes its samples the same way, outside its timing).
     timings["samples"] = time.perf_counter() - clock
     clock = time.perf_counter()
-    solution = solve_at_heights(samples, lights, heights, settings.rejection())
+    if settings.specular_lobe:
+        solution, lobe = solve_without_lobe(samples, lights, heights, settings.rejection())
+    else:
+        solution, lobe = solve_at_heights(samples, lights, heights, settings.rejection()), None
     normals = normal_map(solution, mask)
     timings["normals"] = time.perf_counter() - clock
     clock = time.perf_counter()
@@ -734,6 +800,8 @@ def _reconstruct(
             "mean_lights_used": float(solution.lights_used.mean()),
             "mean_confidence": float(confidence.mean()),
             "print": print_figures,
+            "specular_lobe": None if lobe is None else {"exponent": round(lobe.exponent, 1),
+                                                        "peak_over_albedo": round(lobe.peak_over_albedo, 3)},
             **({"registration": registration} if settings.register_frames else {}),
         },
     )

@@ -190,6 +190,7 @@ def reconstruction_settings(pipeline: PipelineConfig) -> ReconstructionSettings:
         saturation_fraction=pipeline.saturation_fraction,
         specular_rejection=pipeline.specular_rejection,
         specular_cone_deg=pipeline.specular_cone_deg,
+        specular_lobe=pipeline.specular_lobe,
         near_light_iterations=pipeline.near_light_iterations,
         nominal_height_mm=pipeline.nominal_height_mm,
         depth_anchor=pipeline.depth_anchor,

@@ -59,6 +59,9 @@ class Surface:
     mirror_reflectance : (H, W) float64 or None
         Fraction of light a polished surface reflects like a mirror (a chrome sphere);
         None for matte scenes.
+    oil_film : (H, W) float32 or None
+        The skin's oil film, relative to its mean: scales the specular lobe
+        (``specular_strength``); None where it is even.
     """
 
     height_mm: np.ndarray
@@ -67,6 +70,7 @@ class Surface:
     mask: np.ndarray
     pixel_pitch_mm: float
     mirror_reflectance: np.ndarray | None = dataclasses.field(default=None, kw_only=True)
+    oil_film: np.ndarray | None = dataclasses.field(default=None, kw_only=True)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -262,6 +266,10 @@ def make_finger(
     ridge_tint = 0.05 * relief
     albedo_skin = scene.albedo * (1.0 + scene.albedo_variation * (0.8 * mottling + 0.2 * speckle) + ridge_tint)
     albedo = np.where(mask, np.clip(albedo_skin, 0.02, 1.0), scene.background_albedo)
+    # Sebum lies on the skin in patches a few millimetres across: the lobe's strength
+    # varies over the finger, so no one lobe fits every pixel.
+    oil_film = np.clip(1.0 + scene.specular_variation * _smooth_noise(shape, rng, sigma_px=2.0 / pixel_pitch_mm),
+                       0.0, None).astype(np.float32)
     skin_uv = np.stack([skin["u"], skin["v"]], axis=-1)
     skin_uv[~mask] = np.nan
     return FingerSurface(
@@ -271,6 +279,7 @@ def make_finger(
         mask=mask,
         skin_uv_mm=skin_uv,
         pixel_pitch_mm=pixel_pitch_mm,
+        oil_film=oil_film,
         relief=relief,
         smooth_normals=smooth_normals,
         pattern=pattern,

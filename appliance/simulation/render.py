@@ -169,6 +169,8 @@ def light_transport(surface: Surface, led: Led, scene: SceneConfig) -> np.ndarra
         half /= np.linalg.norm(half, axis=-1, keepdims=True)
         cos_half = np.clip(np.einsum("hwc,hwc->hw", surface.normals, half), 0.0, None)
         specular = scene.specular_strength * cos_half**scene.specular_shininess * irradiance * lit
+        if surface.oil_film is not None:
+            specular = specular * surface.oil_film
         # The background is matte; only skin carries the oil film.
         radiance = radiance + specular * surface.mask
     if surface.mirror_reflectance is not None:
