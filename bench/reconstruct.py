@@ -232,8 +232,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", default="0.3,1.3,5", help="comma-separated megapixel sizes: 0.3, 1.3, 5")
     parser.add_argument("--scenes", default=",".join(SCENES), help="comma-separated scene names")
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats per case (5 MP: at most 2)")
-    parser.add_argument("--threads", type=int, default=0,
-                        help="the pipeline's threads (pipeline.threads; default 0: one per core); the baseline uses one")
+    parser.add_argument("--threads", type=int,
+                        help="the pipeline's threads (pipeline.threads, which --pipeline may set too; default 0: one "
+                             "per core); the baseline uses one")
     add_rig_argument(parser)
     add_setting_arguments(parser)
     args = parser.parse_args(argv)
@@ -247,7 +248,8 @@ def main(argv: list[str] | None = None) -> int:
     for size in args.sizes.split(","):
         for scene in args.scenes.split(","):
             repeats = min(args.repeats, 2) if size == "5" else args.repeats
-            rows.append(run(scene, size, repeats, args.threads, args.rig, simulator, settings))
+            rows.append(run(scene, size, repeats, settings.threads if args.threads is None else args.threads,
+                            args.rig, simulator, settings))
             print(f"done: {scene} at {size} MP", flush=True)
     print_tables(rows)
     return 0

@@ -73,3 +73,35 @@ def test_led_subsets_solve_what_they_light_and_mark_the_rest(leds):
     unsolved = result.mask & (result.confidence == 0)
     assert np.isfinite(result.normals[unsolved]).all()  # filled from neighbours, not NaN
     assert (result.lights_used[unsolved] == 0).all()
+
+
+def test_unsolved_pixels_are_filled_as_from_the_whole_frame():
+    # normal_map inpaints within the holes' box only; holes at the frame's corner and edge
+    # and inside get what Telea's inpainting of the whole frame gives them.
+    import cv2
+
+    from appliance.pipeline.integrate import gradients_from_normals
+    from appliance.pipeline.lambertian import PixelSolution
+    from appliance.pipeline.reconstruct import normal_map
+
+    rows, cols = np.mgrid[0:120, 0:160]
+    mask = np.ones((120, 160), dtype=bool)
+    mask[100:, 150:] = False
+    surface = np.stack([np.sin(cols / 17.0) * 0.4, np.cos(rows / 23.0) * 0.3, np.ones(rows.shape)], axis=-1)
+    surface /= np.linalg.norm(surface, axis=-1, keepdims=True)
+    unsolved = np.zeros(mask.shape, dtype=bool)
+    unsolved[:3, :4] = unsolved[60:64, 158:] = unsolved[40:45, 70:72] = True
+    solved = ~unsolved[mask]
+    scaled = (surface[mask] * 0.5 * solved[:, None]).astype(np.float32)
+    solution = PixelSolution(scaled, np.ones((7, mask.sum()), dtype=bool), solved, np.zeros(mask.sum(), np.float32))
+    filled = normal_map(solution, mask)
+    whole = np.full(mask.shape + (3,), np.nan, dtype=np.float32)
+    whole[mask] = solution.normals
+    p, q = gradients_from_normals(whole)
+    p, q = (cv2.inpaint(np.where(mask, g, 0).astype(np.float32), unsolved.astype(np.uint8), 3, cv2.INPAINT_TELEA)
+            for g in (p, q))
+    reference = np.stack([-p, -q, np.ones_like(p)], axis=-1)
+    reference /= np.linalg.norm(reference, axis=-1, keepdims=True)
+    whole[unsolved] = reference[unsolved]
+    np.testing.assert_array_equal(np.isnan(filled), np.isnan(whole))
+    np.testing.assert_array_equal(filled[mask], whole[mask])

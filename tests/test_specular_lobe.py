@@ -128,3 +128,18 @@ def test_the_lobe_is_measured_on_the_normals_every_pixel_gets():
     every = solve_lambertian(values, clipped, own, dark_floor=0.01)
     sparse = solve_lambertian(values[:, ::7], clipped[:, ::7], np.ascontiguousarray(own[:, :, ::7]), dark_floor=0.01)
     np.testing.assert_array_equal(sparse.scaled_normals, every.scaled_normals[::7])
+
+
+def test_clipped_highlights_make_the_lobe_weaker_not_stronger():
+    # A third of the values inside the cone clipped, and left out (excess_in_cone): the
+    # lobe comes out weaker and broader (measured 0.22 for 0.3, exponent 34.3 for 40), so
+    # less is taken out than the highlights hold, never more.
+    lights, truth = ring_of_lights(), skin_pixels(60_000, np.random.default_rng(3))
+    values = rendered(truth, lights, albedo=0.5, strength=0.3, exponent=40.0)
+    clipped = values >= 0.6
+    values = np.minimum(values, 0.6)
+    solution = solve_lambertian(values, clipped, lights, dark_floor=0.01)
+    angles, excess = specular_lobe.excess_in_cone(values, clipped, np.float32(0.01), lights, np.float32(1.0),
+                                                  solution, cone_deg=CONE_DEG)
+    lobe = specular_lobe.fit_lobe(angles, excess, cone_deg=CONE_DEG, albedo=float(np.median(solution.albedo)))
+    assert 0.15 < lobe.strength < 0.3 and 25 < lobe.exponent < 40, lobe

@@ -88,11 +88,6 @@ class PixelSolution:
                    np.concatenate([part.residual for part in parts]),
                    np.concatenate([part.albedo for part in parts]))
 
-    def of_pixels(self, pixels: slice) -> "PixelSolution":
-        """The solution of a slice of the pixels (views, no copies)."""
-        return PixelSolution(self.scaled_normals[pixels], self.valid[:, pixels], self.solved[pixels],
-                             self.residual[pixels], self.albedo[pixels])
-
     # Worked out once, when first read (the plain baseline's timing never reads it), frozen
     # as the fields are.
     @functools.cached_property

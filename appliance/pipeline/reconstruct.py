@@ -383,20 +383,28 @@ def _joined(parts: list[PixelSolution]) -> PixelSolution:
     return parts[0] if len(parts) == 1 else PixelSolution.concatenate(parts)
 
 
+def _solve(values: np.ndarray, part: Samples, directions: np.ndarray, irradiance: np.ndarray,
+           rejection: RejectionSettings) -> PixelSolution:
+    """``solve_lambertian`` of ``values`` (the part's own, or changed) with the part's clipping
+    and noise floor."""
+    return solve_lambertian(values, part.saturated, directions, dark_floor=part.dark_floor,
+                            irradiance=irradiance, settings=rejection)
+
+
 def solve_at_heights(samples: Samples, lights: LightSet, heights: np.ndarray | None,
                      rejection: RejectionSettings) -> PixelSolution:
     """Robust Lambertian solve with the lights seen from surface points at ``heights`` (mm),
     in parts (``over_parts``)."""
     def solve(part: Samples, directions: np.ndarray, irradiance: np.ndarray, pixels: slice) -> PixelSolution:
-        return solve_lambertian(part.lit, part.saturated, directions, dark_floor=part.dark_floor,
-                                irradiance=irradiance, settings=rejection)
+        return _solve(part.lit, part, directions, irradiance, rejection)
 
     return _joined(over_parts(samples, lights, heights, solve))
 
 
-# The lobe is measured on about this many pixels spread over the finger: every degree of
-# angle inside the cone still holds hundreds of values (the fit wants 200), and measuring
-# costs a few milliseconds at any size.
+# The lobe is measured on 32k to 64k pixels spread over the finger (every n-th): the bins a
+# few degrees from the mirror direction hold hundreds of values (the fit wants 200; the
+# one or two nearest it may hold fewer and are left out), and measuring costs a few
+# milliseconds at any size.
 LOBE_PIXELS_MEASURED = 32768
 
 
@@ -410,11 +418,9 @@ def solve_without_lobe(samples: Samples, lights: LightSet, heights: np.ndarray |
 
     # Part by part, so that near lights' directions are made once for both solves.
     def solve_twice(part: Samples, directions: np.ndarray, irradiance: np.ndarray, pixels: slice) -> PixelSolution:
-        first = solve_lambertian(part.lit, part.saturated, directions, dark_floor=part.dark_floor,
-                                 irradiance=irradiance, settings=rejection)
+        first = _solve(part.lit, part, directions, irradiance, rejection)
         values = specular_lobe.without_lobe(part.lit, first.normals, directions, irradiance, lobe)
-        return solve_lambertian(values, part.saturated, directions, dark_floor=part.dark_floor,
-                                irradiance=irradiance, settings=rejection)
+        return _solve(values, part, directions, irradiance, rejection)
 
     return _joined(over_parts(samples, lights, heights, solve_twice)), lobe
 
@@ -422,17 +428,16 @@ def solve_without_lobe(samples: Samples, lights: LightSet, heights: np.ndarray |
 def measured_lobe(samples: Samples, lights: LightSet, heights: np.ndarray | None,
                   rejection: RejectionSettings) -> specular_lobe.SpecularLobe | None:
     """The skin's specular lobe (``specular_lobe``) in the values inside the specular cone
-    of the solved normals, on about ``LOBE_PIXELS_MEASURED`` pixels spread over the finger
-    (each pixel's solve is its own: these are the normals a solve of every pixel gives
-    them); None without specular rejection or where no lobe shows."""
-    if not rejection.specular_rejection:
+    of the solved normals, on ``LOBE_PIXELS_MEASURED`` to twice as many pixels spread over
+    the finger (each pixel's solve is its own: these are the normals a solve of every
+    pixel gives them); None without specular rejection or where no lobe shows."""
+    if not rejection.specular_rejection or not samples.lit.shape[1]:
         return None
     step = max(1, samples.lit.shape[1] // LOBE_PIXELS_MEASURED)
     sparse = samples.every(step)
 
     def measure(part: Samples, directions: np.ndarray, irradiance: np.ndarray, pixels: slice):
-        solution = solve_lambertian(part.lit, part.saturated, directions, dark_floor=part.dark_floor,
-                                    irradiance=irradiance, settings=rejection)
+        solution = _solve(part.lit, part, directions, irradiance, rejection)
         angles, excess = specular_lobe.excess_in_cone(part.lit, part.saturated, part.dark_floor, directions,
                                                       irradiance, solution, cone_deg=rejection.specular_cone_deg)
         return angles, excess, solution.albedo[solution.solved]

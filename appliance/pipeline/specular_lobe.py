@@ -32,9 +32,11 @@ MIN_BINS = 8
 # measurably (on matte skin the bins' medians are noise, a ten-thousandth of the albedo
 # where they are positive at all): none is taken out.
 MIN_PEAK_OVER_ALBEDO = 0.01
-# Exponents a skin's lobe can have: broader than a cosine is not a lobe, and sharper than
-# this the bins of a degree cannot tell.
-EXPONENT_RANGE = (1.0, 2000.0)
+# Exponents a skin's lobe can have: a broader excess (half its peak 30° or more from the
+# mirror direction) is a shading error the solve's model does not have, such as light
+# between the ridges or a light's calibration, not a highlight, and taken out of every
+# value it would bend them all; sharper than this the bins of a degree cannot tell.
+EXPONENT_RANGE = (5.0, 2000.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,7 +70,15 @@ def excess_in_cone(values: np.ndarray, saturated: np.ndarray, dark_floor: np.nda
     """The angles (degrees) and excesses over the prediction, in the solve's units, of the
     values ``(K, N)`` that lie inside the specular cone of their solved pixel's normal, are
     not clipped and are above the noise floor (``dark_floor``, broadcastable to (K, N));
-    ``directions`` and ``irradiance`` as the solve had them."""
+    ``directions`` and ``irradiance`` as the solve had them.
+
+    Clipped values are left out, and near the mirror direction they are the brightest, so
+    a capture that clips many highlights gets a weaker, broader lobe (a third of the
+    values inside the cone clipped: 0.22 for a strength of 0.3, an exponent of 34 for 40),
+    which takes out less than the highlights hold, never more. Counting them above the
+    rest (a censored median) overshot on the benches' oily finger, whose diffuse light
+    clips too (a peak of 1.1 of the albedo for 0.7, and 1.27° for 0.99°); leaving out the
+    bins that hold any left no lobe there at all."""
     cosine = half_vector_cosines(solution.normals, directions)
     excess = (values - predicted_values(solution, directions, irradiance)) / irradiance
     usable = (cosine > np.cos(np.radians(cone_deg))) & ~saturated & (values > dark_floor) & solution.solved
@@ -108,7 +118,7 @@ LOBE_FLOOR = 1e-3
 
 
 # Pixels whose lobe is made at once: the cosines, their places in the table and the lobe
-# of 16k pixels stay in cache, and no temporary has the size of the capture.
+# of 16k pixels stay in cache; the output is the only array the size of the values.
 LOBE_PIXELS = 16384
 
 

@@ -60,8 +60,8 @@ class Surface:
         Fraction of light a polished surface reflects like a mirror (a chrome sphere);
         None for matte scenes.
     oil_film : (H, W) float32 or None
-        The skin's oil film, relative to its mean: scales the specular lobe
-        (``specular_strength``); None where it is even.
+        The skin's oil film, about 1 on average (a random field of unit mean over the frame,
+        clipped at 0): scales the specular lobe (``specular_strength``); None where it is even.
     """
 
     height_mm: np.ndarray
