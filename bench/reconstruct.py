@@ -122,12 +122,11 @@ def plain_baseline(result, inputs: PipelineInputs) -> tuple[np.ndarray, float, f
     return normals, elapsed, cpu
 
 
-def run(scene_name: str, size: str, repeats: int, threads: int = 0, rig: str = "as-built",
-        simulator: dict | None = None, settings: ReconstructionSettings = ReconstructionSettings()) -> dict:
+def run(scene_name: str, size: str, repeats: int, rig: str = "as-built", simulator: dict | None = None,
+        settings: ReconstructionSettings = ReconstructionSettings()) -> dict:
     config, world, inputs = render(SCENES[scene_name], size, rig, simulator)
     truth = world.ground_truth()
     frames = inputs.frames
-    settings = dataclasses.replace(settings, threads=threads)
 
     def once():
         return reconstruct(frames, inputs.lights, bit_depth=10, ambient=inputs.ambient, gains=inputs.gains,
@@ -244,12 +243,13 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:
         print(error, file=sys.stderr)
         return 2
+    if args.threads is not None:
+        settings = dataclasses.replace(settings, threads=args.threads)
     rows = []
     for size in args.sizes.split(","):
         for scene in args.scenes.split(","):
             repeats = min(args.repeats, 2) if size == "5" else args.repeats
-            rows.append(run(scene, size, repeats, settings.threads if args.threads is None else args.threads,
-                            args.rig, simulator, settings))
+            rows.append(run(scene, size, repeats, args.rig, simulator, settings))
             print(f"done: {scene} at {size} MP", flush=True)
     print_tables(rows)
     return 0

@@ -329,10 +329,17 @@ def _rms_residual(intensities: np.ndarray, predicted: np.ndarray, valid: np.ndar
 @functools.lru_cache(maxsize=16)
 def _half_vectors(direction_bytes: bytes, dtype: str, count: int) -> np.ndarray:
     """Unit half vectors ``(K, 3)`` between K shared lights and the view axis, made in
-    double precision and given in the lights' dtype (worked out once per light set)."""
+    double precision and given in the lights' dtype (worked out once per light set; see
+    ``half_vectors``)."""
     half = np.frombuffer(direction_bytes, dtype=dtype).reshape(count, 3).astype(np.float64) + (0.0, 0.0, 1.0)
     half /= np.linalg.norm(half, axis=1, keepdims=True)
     return half.astype(dtype)
+
+
+def half_vectors(directions: np.ndarray) -> np.ndarray:
+    """Unit half vectors ``(K, 3)`` of shared light ``directions`` ``(K, 3)``, in their dtype,
+    made once per light set."""
+    return _half_vectors(directions.tobytes(), directions.dtype.str, len(directions))
 
 
 def specular_cone(
@@ -350,7 +357,7 @@ def specular_cone(
     length = np.sqrt(np.einsum("jn,jn->n", scaled_normals, scaled_normals))
     if directions.ndim == 2:
         # Shared lights: their unit half vectors once, one product with b, one comparison.
-        half = _half_vectors(directions.tobytes(), directions.dtype.str, len(directions))
+        half = half_vectors(directions)
         cosine = np.asarray(np.cos(np.radians(cone_deg)), dtype=length.dtype)
         return half @ scaled_normals > cosine * length
     if shading is None:

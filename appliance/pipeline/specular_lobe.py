@@ -21,7 +21,7 @@ import dataclasses
 
 import numpy as np
 
-from appliance.pipeline.lambertian import PixelSolution, predicted_values
+from appliance.pipeline.lambertian import PixelSolution, half_vectors, predicted_values
 
 # Bins of the half vector's angle to the normal, degrees: each needs this many values and a
 # positive median excess, and the fit this many bins, for a lobe to be told from noise.
@@ -54,12 +54,10 @@ def half_vector_cosines(normals: np.ndarray, directions: np.ndarray) -> np.ndarr
     """Cosine ``(K, N)`` between each unit normal ``(N, 3)`` and each light's half vector
     (light and view, the camera looking along +z) for directions ``(K, 3)`` (shared) or
     ``(3, K, N)`` (per pixel), in the directions' dtype."""
+    if directions.ndim == 2:
+        return half_vectors(directions) @ normals.T.astype(directions.dtype)
     view = np.zeros(3, dtype=directions.dtype)
     view[2] = 1
-    if directions.ndim == 2:
-        half = directions + view
-        half /= np.linalg.norm(half, axis=1, keepdims=True)
-        return half @ normals.T.astype(directions.dtype)
     half = directions + view[:, None, None]
     half /= np.sqrt(np.einsum("jkn,jkn->kn", half, half))
     return np.einsum("jkn,nj->kn", half, normals.astype(directions.dtype))
